@@ -1,0 +1,9 @@
+# Total-variation-weighted MSE (the paper's TV-WeightMSE, SPEC section 6); formula in motorsweep.losses.tv_mse.
+# floor: 0 and normalise: false give the paper's raw formula.
+name: tv_mse
+# Lower bound of a window's TV weight, in normalised target units (targets span (-1, 1)):
+# keeps flat (steady-state) windows in the loss, which the raw formula weights 0.
+floor: 0.01
+# Divide the weights by their batch mean (detached), so the loss has mse's scale and the same
+# learning rate works for both losses.
+normalise: true

@@ -1,0 +1,224 @@
+"""Training losses (SPEC section 6): `mse` and the total-variation-weighted `tv_mse`.
+
+Every loss has the signature ``loss(pred, y_window) -> scalar tensor`` and works with every model:
+
+* ``y_window``: ``(B, C, W)``, the whole normalised target window, always (what `WindowDataset` yields).
+* ``pred``: ``(B, C, W)`` from a seq2seq model, or ``(B, C)`` from a middle-value model (FFNN, CNN), which
+  is compared with ``y_window[..., W // 2]``.
+
+Build one from its config with `make_loss(loss_cfg)`; ``loss_cfg`` is a mapping (or DictConfig) with
+``name:`` and that loss's options, as in ``conf/loss/<name>.yaml``.  Results follow the dtype and device
+of ``pred``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+LossFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Shared pieces
+# ---------------------------------------------------------------------------------------------------------
+
+
+def _aligned_target(pred: torch.Tensor, y_window: torch.Tensor) -> torch.Tensor:
+    """The part of ``y_window`` that ``pred`` predicts, checked for shape and cast to ``pred``'s dtype.
+
+    Returns ``y_window`` itself ``(B, C, W)`` for a seq2seq ``pred`` and the middle value
+    ``y_window[..., W // 2]`` ``(B, C)`` for a middle-value ``pred``.
+    """
+    if y_window.dim() != 3:
+        raise ValueError(
+            f"y_window must be the whole target window (B, C, W); got shape {tuple(y_window.shape)}"
+        )
+    b, c, w = y_window.shape
+    if pred.dim() == 3:
+        if tuple(pred.shape) != (b, c, w):
+            raise ValueError(
+                f"seq2seq pred shape {tuple(pred.shape)} does not match y_window shape "
+                f"{tuple(y_window.shape)} (expected pred (B, C, W) = {(b, c, w)})"
+            )
+        target = y_window
+    elif pred.dim() == 2:
+        if tuple(pred.shape) != (b, c):
+            raise ValueError(
+                f"middle-value pred shape {tuple(pred.shape)} does not match y_window shape "
+                f"{tuple(y_window.shape)} (expected pred (B, C) = {(b, c)})"
+            )
+        target = y_window[..., w // 2]
+    else:
+        raise ValueError(
+            f"pred must be (B, C, W) (seq2seq) or (B, C) (middle value); got shape {tuple(pred.shape)} "
+            f"for y_window {tuple(y_window.shape)}"
+        )
+    # The target is data, never a thing to differentiate through; match pred's dtype so a float64 or
+    # half-precision model does not get silent promotion.
+    return target.to(dtype=pred.dtype)
+
+
+def _per_sample_se(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Squared error per (sample, channel): mean over the window, or the single middle point. ``(B, C)``."""
+    se = (pred - target) ** 2
+    return se.mean(dim=-1) if se.dim() == 3 else se
+
+
+def total_variation(y_window: torch.Tensor) -> torch.Tensor:
+    """Total variation of each target window, ``sum_t |y_t - y_{t+1}|`` over its W-1 steps.
+
+    ``y_window``: ``(B, C, W)`` -> ``(B, C)``, same dtype and device, in the (normalised) target's units.
+    A window of length 1 has total variation 0.
+    """
+    if y_window.dim() != 3:
+        raise ValueError(f"total_variation expects (B, C, W); got shape {tuple(y_window.shape)}")
+    return (y_window[..., 1:] - y_window[..., :-1]).abs().sum(dim=-1)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The losses
+# ---------------------------------------------------------------------------------------------------------
+
+
+def mse(pred: torch.Tensor, y_window: torch.Tensor) -> torch.Tensor:
+    """Mean squared error on normalised targets; scalar tensor.
+
+    Seq2seq ``pred`` ``(B, C, W)``: the mean over every sample, channel and time step (the same number as
+    ``torch.nn.functional.mse_loss(pred, y_window)``).  Middle-value ``pred`` ``(B, C)``: the mean over
+    samples and channels of ``(pred - y_window[..., W // 2])**2``.
+    """
+    target = _aligned_target(pred, y_window)
+    return _per_sample_se(pred, target).mean()
+
+
+def tv_mse(
+    pred: torch.Tensor, y_window: torch.Tensor, floor: float = 0.01, normalise: bool = True
+) -> torch.Tensor:
+    """Total-variation-weighted MSE (the paper's TV-WeightMSE, with a floor and a weight normalisation).
+
+    Per sample i and output channel c:
+
+        tv_ic  = sum_{t=1}^{W-1} |y_ic,t - y_ic,t+1|          total variation of the whole target window
+        se_ic  = mean_t (pred_ic,t - y_ic,t)**2               seq2seq: averaged over the window
+               = (pred_ic - y_ic,W//2)**2                     middle value: the single predicted point
+        w_ic   = max(tv_ic, floor)
+        w_ic  /= mean_{i,c}(w_ic)                             only if ``normalise`` (a detached constant)
+        loss   = mean_{i,c}(w_ic * se_ic)
+
+    The paper's formula is ``(1/N) sum_i TV_i * (1/T) sum_t (y_i,t - yhat_i,t)**2``: that is
+    ``floor=0, normalise=False`` here (averaged over channels too, for multi-output models).
+
+    Defaults and why:
+
+    * ``floor = 0.01`` (in normalised target units, where the training split spans (-1, 1)): in the raw
+      formula a flat window - the steady state that fills most of every experiment - has weight 0, so the
+      model is never taught to hold a steady value.  A floor of 1 % of the half-range keeps those windows in
+      the loss while still weighting a window with a real transient (TV of order 0.1 to 1) 10 to 100 times
+      more.  ``floor=0`` gives the raw behaviour.
+    * ``normalise = True``: the raw weights scale the loss by the batch's mean TV, which depends on the
+      window length, the target and the data set, so a learning rate tuned for ``mse`` would be off by that
+      factor and would change from batch to batch.  Dividing by the batch-mean weight keeps the *relative*
+      weighting of the paper while the loss keeps the scale of ``mse`` (for equal weights it *is* mse).
+      The mean is over all samples and channels of the batch, as in the formula.  If every weight is 0
+      (``floor=0`` and a batch of flat windows) the loss is 0, as in the raw formula.
+
+    The weights depend only on the target and are detached: gradients flow to ``pred`` only.
+
+    ``pred``: ``(B, C, W)`` or ``(B, C)``; ``y_window``: ``(B, C, W)``; returns a scalar tensor in
+    ``pred``'s dtype and device.
+    """
+    if floor < 0:
+        raise ValueError(f"tv_mse floor must be >= 0; got {floor}")
+    target = _aligned_target(pred, y_window)
+    se = _per_sample_se(pred, target)  # (B, C)
+    with torch.no_grad():
+        weight = total_variation(y_window.detach().to(dtype=pred.dtype)).clamp_min(floor)
+        if normalise:
+            # clamp: an all-zero batch (floor 0) keeps weights 0 instead of 0/0 = NaN.
+            weight = weight / weight.mean().clamp_min(torch.finfo(weight.dtype).tiny)
+    return (weight * se).mean()
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Configs and the registry
+# ---------------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class MSEConfig:
+    """``conf/loss/mse.yaml``: plain mean squared error, no options."""
+
+    name: str = "mse"
+
+
+@dataclass
+class TVMSEConfig:
+    """``conf/loss/tv_mse.yaml``: see `tv_mse` for the formula and why these defaults."""
+
+    name: str = "tv_mse"
+    floor: float = 0.01  # lower bound of a window's TV weight, normalised target units
+    normalise: bool = True  # divide the weights by their batch mean (loss keeps mse's scale)
+
+
+@dataclass(frozen=True)
+class _LossEntry:
+    config: type
+    fn: Callable[..., torch.Tensor]
+
+
+LOSSES: dict[str, _LossEntry] = {
+    "mse": _LossEntry(MSEConfig, mse),
+    "tv_mse": _LossEntry(TVMSEConfig, tv_mse),
+}
+
+
+def loss_config(loss_cfg: Mapping[str, Any] | Any) -> MSEConfig | TVMSEConfig:
+    """Validate ``loss_cfg`` (mapping, DictConfig or one of the config dataclasses) into its typed config.
+
+    Missing options take the dataclass defaults; an unknown loss name, an unknown key or a wrong type
+    raises ``ValueError`` naming it and what is allowed.
+    """
+    if dataclasses.is_dataclass(loss_cfg) and not isinstance(loss_cfg, type):
+        loss_cfg = dataclasses.asdict(loss_cfg)
+    raw = OmegaConf.to_container(OmegaConf.create(loss_cfg), resolve=True) if loss_cfg is not None else {}
+    if not isinstance(raw, dict) or "name" not in raw:
+        raise ValueError(f"loss config needs a 'name' (one of {', '.join(LOSSES)}); got {loss_cfg!r}")
+    name = raw["name"]
+    if name not in LOSSES:
+        raise ValueError(f"unknown loss {name!r}; available losses: {', '.join(LOSSES)}")
+    cls = LOSSES[name].config
+    allowed = [f.name for f in dataclasses.fields(cls)]
+    unknown = [k for k in raw if k not in allowed]
+    if unknown:
+        raise ValueError(
+            f"unknown key(s) {', '.join(map(repr, unknown))} in loss config {name!r}; "
+            f"allowed keys: {', '.join(allowed)}"
+        )
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(cls), raw)
+    except OmegaConfBaseException as e:  # wrong type, e.g. floor: "a lot"
+        raise ValueError(f"invalid loss config {name!r}: {e}") from e
+    cfg = OmegaConf.to_object(merged)
+    if isinstance(cfg, TVMSEConfig) and cfg.floor < 0:
+        raise ValueError(f"tv_mse floor must be >= 0; got {cfg.floor}")
+    return cfg
+
+
+def make_loss(loss_cfg: Mapping[str, Any] | Any) -> LossFn:
+    """The loss function a config names: ``fn(pred, y_window) -> scalar tensor``.
+
+    ``loss_cfg``: ``{"name": "mse"}`` or ``{"name": "tv_mse", "floor": ..., "normalise": ...}`` (a mapping,
+    a DictConfig from ``conf/loss/`` or a config dataclass).  The returned callable is a
+    ``functools.partial`` of `mse` / `tv_mse` with the options bound (``.func`` and ``.keywords`` say which).
+    """
+    cfg = loss_config(loss_cfg)
+    options = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "name"}
+    return functools.partial(LOSSES[cfg.name].fn, **options)

@@ -1,0 +1,182 @@
+"""The losses on hand-computed tensors (SPEC section 6): mse, tv_mse, its floor and normalisation."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from motorsweep.losses import (
+    LOSSES,
+    MSEConfig,
+    TVMSEConfig,
+    loss_config,
+    make_loss,
+    mse,
+    total_variation,
+    tv_mse,
+)
+from motorsweep.paths import CONF_DIR
+
+# Three one-channel target windows of length W = 4, one per shape the loss must weight:
+#   flat  0.5 0.5 0.5 0.5   TV 0
+#   ramp  0.0 0.1 0.2 0.3   TV 0.3
+#   step  0.0 0.0 1.0 1.0   TV 1
+F64 = torch.float64
+Y = torch.tensor([[[0.5, 0.5, 0.5, 0.5]], [[0.0, 0.1, 0.2, 0.3]], [[0.0, 0.0, 1.0, 1.0]]], dtype=F64)
+# Errors pred - y, chosen so the windowed squared errors are simple:
+#   flat: 1 everywhere            -> se = 1
+#   ramp: 0.2 at the first step   -> se = 0.04 / 4 = 0.01
+#   step: 0.5 at the last step    -> se = 0.25 / 4 = 0.0625
+E = torch.tensor([[[1.0, 1.0, 1.0, 1.0]], [[0.2, 0.0, 0.0, 0.0]], [[0.0, 0.0, 0.0, 0.5]]], dtype=F64)
+PRED = Y + E
+SE = torch.tensor([1.0, 0.01, 0.0625], dtype=torch.float64)
+
+
+def close(a: torch.Tensor, b: float) -> bool:
+    return abs(float(a) - b) < 1e-12
+
+
+def test_total_variation_flat_ramp_step():
+    assert torch.allclose(total_variation(Y)[:, 0], torch.tensor([0.0, 0.3, 1.0], dtype=torch.float64))
+    # Up and down both count: 0 -> 1 -> 0 has TV 2; a single sample has TV 0.
+    assert float(total_variation(torch.tensor([[[0.0, 1.0, 0.0]]]))) == 2.0
+    assert float(total_variation(torch.tensor([[[3.0]]]))) == 0.0
+
+
+def test_mse_equals_torch():
+    g = torch.Generator().manual_seed(0)
+    pred, y = torch.randn(5, 2, 7, generator=g), torch.randn(5, 2, 7, generator=g)
+    assert torch.allclose(mse(pred, y), torch.nn.functional.mse_loss(pred, y))
+    assert close(mse(PRED, Y), float(SE.mean()))
+
+
+def test_raw_paper_formula():
+    # floor 0, no normalisation: (1/N) sum_i TV_i * se_i = (0*1 + 0.3*0.01 + 1*0.0625) / 3
+    assert close(tv_mse(PRED, Y, floor=0.0, normalise=False), (0.0 + 0.003 + 0.0625) / 3)
+
+
+def test_floor_lifts_flat_window():
+    # The flat window's weight 0 becomes the floor 0.01: (0.01*1 + 0.003 + 0.0625) / 3
+    assert close(tv_mse(PRED, Y, floor=0.01, normalise=False), (0.01 + 0.003 + 0.0625) / 3)
+    # A floor above a window's TV replaces it (ramp 0.3 -> 0.5), a larger TV is kept (step 1).
+    assert close(tv_mse(PRED, Y, floor=0.5, normalise=False), (0.5 * 1 + 0.5 * 0.01 + 1 * 0.0625) / 3)
+
+
+def test_normalisation_divides_by_batch_mean_weight():
+    # weights (0.01, 0.3, 1), mean 1.31/3: loss = mean(w*se) / mean(w) = 0.0755 / 1.31
+    assert close(tv_mse(PRED, Y, floor=0.01, normalise=True), 0.0755 / 1.31)
+    # The defaults are floor 0.01 and normalise true.
+    assert close(tv_mse(PRED, Y), 0.0755 / 1.31)
+
+
+def test_equal_weights_normalised_is_mse():
+    # Every window a ramp of the same TV: the normalised weights are all 1, so tv_mse == mse.
+    g = torch.Generator().manual_seed(1)
+    y = torch.linspace(0, 1, 6).repeat(4, 2, 1)
+    pred = y + 0.1 * torch.randn(4, 2, 6, generator=g)
+    assert torch.allclose(tv_mse(pred, y), mse(pred, y))
+    # Without a floor, normalised weights do not depend on the target's scale (the raw ones do).
+    assert torch.allclose(tv_mse(3 * PRED, 3 * Y, floor=0.0) / 9, tv_mse(PRED, Y, floor=0.0))
+    assert not torch.allclose(tv_mse(3 * PRED, 3 * Y, 0.0, False) / 9, tv_mse(PRED, Y, 0.0, False))
+
+
+def test_all_flat_batch_with_zero_floor_is_zero_not_nan():
+    y = torch.zeros(2, 1, 5)
+    pred = torch.ones(2, 1, 5, requires_grad=True)
+    loss = tv_mse(pred, y, floor=0.0, normalise=True)
+    assert float(loss.detach()) == 0.0
+    loss.backward()
+    assert torch.all(pred.grad == 0)
+
+
+def test_multichannel_averages_over_samples_and_channels():
+    # Channel 0 = the three windows above, channel 1 = their errors swapped in order: 6 (sample, channel)
+    # pairs, all weighted raw.
+    y = torch.cat([Y, Y.flip(0)], dim=1)  # (3, 2, 4)
+    pred = torch.cat([PRED, PRED.flip(0)], dim=1)
+    raw = (0.0 + 0.003 + 0.0625) * 2 / 6
+    assert close(tv_mse(pred, y, floor=0.0, normalise=False), raw)
+
+
+def test_middle_value_mode():
+    # pred (B, C) is compared with y[..., W//2] = index 2 for W = 4: flat 0.5, ramp 0.2, step 1.0;
+    # the weight is still the whole window's TV (0, 0.3, 1).
+    pred = torch.tensor([[0.5], [0.4], [0.0]], dtype=torch.float64)  # errors 0, 0.2, -1
+    assert close(mse(pred, Y), (0.0 + 0.04 + 1.0) / 3)
+    assert close(tv_mse(pred, Y, floor=0.0, normalise=False), (0.0 + 0.3 * 0.04 + 1.0 * 1.0) / 3)
+    # Odd W = 5: the middle is index 2 of 0..4.
+    y5 = torch.arange(5.0).reshape(1, 1, 5)
+    assert float(mse(torch.tensor([[3.0]]), y5)) == 1.0
+    assert float(tv_mse(torch.tensor([[3.0]]), y5, floor=0.0, normalise=False)) == 4.0
+
+
+def test_gradients_flow_to_pred_not_through_weights():
+    pred = PRED.clone().requires_grad_(True)
+    y = Y.clone().requires_grad_(True)
+    tv_mse(pred, y, floor=0.01, normalise=True).backward()
+    # d/dpred of mean_i(w_i * mean_t e^2) = w_i * 2 e / (N * W) with w the normalised weights, constants.
+    w = torch.tensor([0.01, 0.3, 1.0], dtype=torch.float64) / (1.31 / 3)
+    expected = w.reshape(3, 1, 1) * 2 * E / (3 * 4)
+    assert torch.allclose(pred.grad, expected)
+    # The target only enters through the squared error (weights are detached): grad_y = -grad_pred.
+    assert torch.allclose(y.grad, -pred.grad)
+
+
+@pytest.mark.parametrize("name", sorted(LOSSES))
+def test_both_losses_work_for_both_output_modes(name):
+    fn = make_loss({"name": name})
+    y = torch.randn(8, 1, 20)
+    for pred in (torch.randn(8, 1, 20, requires_grad=True), torch.randn(8, 1, requires_grad=True)):
+        loss = fn(pred, y)
+        assert loss.dim() == 0 and torch.isfinite(loss)
+        loss.backward()
+        assert pred.grad is not None and torch.any(pred.grad != 0)
+
+
+def test_follows_pred_dtype():
+    assert tv_mse(PRED.float(), Y).dtype == torch.float32
+    assert mse(PRED, Y.float()).dtype == torch.float64
+
+
+@pytest.mark.parametrize(
+    "pred_shape, y_shape",
+    [
+        ((3, 1, 5), (3, 1, 4)),  # window length
+        ((3, 2), (3, 1, 4)),  # channels, middle-value mode
+        ((2, 1, 4), (3, 1, 4)),  # batch
+        ((3,), (3, 1, 4)),  # pred rank
+        ((3, 1), (3, 4)),  # y_window not a window
+    ],
+)
+def test_shape_mismatch_names_the_shapes(pred_shape, y_shape):
+    for fn in (mse, tv_mse):
+        with pytest.raises(ValueError) as err:
+            fn(torch.zeros(pred_shape), torch.zeros(y_shape))
+        msg = str(err.value)
+        assert str(tuple(pred_shape)) in msg or str(tuple(y_shape)) in msg
+
+
+def test_yaml_configs_load_and_match_dataclass_defaults():
+    for name, cls in (("mse", MSEConfig), ("tv_mse", TVMSEConfig)):
+        cfg = OmegaConf.load(CONF_DIR / "loss" / f"{name}.yaml")
+        assert loss_config(cfg) == cls()
+    fn = make_loss(OmegaConf.load(CONF_DIR / "loss" / "tv_mse.yaml"))
+    assert fn.func is tv_mse and fn.keywords == {"floor": 0.01, "normalise": True}
+    raw = make_loss({"name": "tv_mse", "floor": 0, "normalise": False})
+    assert close(raw(PRED, Y), (0.0 + 0.003 + 0.0625) / 3)
+
+
+def test_config_errors_name_what_is_wrong():
+    with pytest.raises(ValueError, match="flor"):
+        make_loss({"name": "tv_mse", "flor": 0.1})
+    with pytest.raises(ValueError, match="floor"):
+        make_loss({"name": "mse", "floor": 0.1})  # mse has no options
+    with pytest.raises(ValueError, match="mse, tv_mse"):
+        make_loss({"name": "mae"})
+    with pytest.raises(ValueError, match="name"):
+        make_loss({"floor": 0.1})
+    with pytest.raises(ValueError, match="floor"):
+        make_loss({"name": "tv_mse", "floor": "a lot"})
+    with pytest.raises(ValueError, match=">= 0"):
+        make_loss({"name": "tv_mse", "floor": -1.0})
