@@ -1,0 +1,60 @@
+# motorsweep — every target sets itself up: `make demo` and `make test` work on a fresh clone.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+# torch first, pinned to the CPU build on this machine's disk; an unpinned torch pulls a multi-GB CUDA build.
+TORCH_SPEC ?= torch==2.13.0
+EXTRAS ?= dev,launchers,parquet
+S ?= benchmarks
+ARGS ?=
+
+.DEFAULT_GOAL := help
+.PHONY: help install demo test test-slow test-all bench data plot ui sweep tables reproduce lint clean
+
+help: ## list the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet $(TORCH_SPEC)
+	$(PY) -m pip install --quiet -e ".[$(EXTRAS)]"
+	touch $@
+
+install: $(VENV)/.installed ## create .venv and install torch (CPU) + motorsweep with its extras
+
+demo: install ## the main job on the small embedded default (tiny dataset): data, summary, figure
+	$(PY) -m motorsweep.data generate dataset=tiny
+	$(PY) -m motorsweep.data info dataset=tiny
+	$(PY) -m motorsweep.data plot dataset=tiny
+
+test: install ## the default test suite (under 10 minutes on 2 cores)
+	$(PY) -m pytest -q $(ARGS)
+
+test-slow: install ## the long tests only (marked slow)
+	$(PY) -m pytest -q -m slow $(ARGS)
+
+test-all: install ## every test, slow ones included
+	$(PY) -m pytest -q -m "slow or not slow" $(ARGS)
+
+bench: install ## print speed and memory figures (simulator, data loader, models, tracking)
+	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+data: install ## generate a dataset: make data D=cpu (default tiny)
+	$(PY) -m motorsweep.data generate dataset=$(or $(D),tiny) $(ARGS)
+
+plot: install ## Figure 1 of a dataset: make plot D=tiny
+	$(PY) -m motorsweep.data plot dataset=$(or $(D),tiny) $(ARGS)
+
+ui: install ## MLflow UI on 127.0.0.1:5000 against the store under the root
+	$(VENV)/bin/mlflow ui --host 127.0.0.1 --port 5000 \
+	  --backend-store-uri sqlite:///$${MOTORSWEEP_HOME:-$$PWD}/mlflow.db \
+	  --default-artifact-root $${MOTORSWEEP_HOME:-$$PWD}/mlartifacts
+
+lint: install ## ruff over src and tests
+	$(VENV)/bin/ruff check src tests bench
+
+clean: ## remove generated outputs under the repo (data, store, reports, run folders) and caches
+	rm -rf data mlflow.db mlartifacts mlruns reports outputs multirun .pytest_cache .ruff_cache
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -1,0 +1,35 @@
+# motorsweep runner: `python -m motorsweep model=... window=...`, sweeps with -m.
+# Groups: model (14 keys), loss (mse, tv_mse), dataset (tiny, cpu, sim), trainer (cpu, paper, smoke).
+defaults:
+  - motorsweep_schema
+  - model: encdec_diag_birnn_skip
+  - loss: tv_mse
+  - dataset: cpu
+  - trainer: cpu
+  - _self_
+
+window: 100        # input length W; sweep with window=5,10,20 or window='range(5,205,5)'
+target: i_d        # i_d | i_q | torque | all (one multi-output model)
+seed: 0
+mode: train        # train | evaluate (score init_from's weights on `dataset` without training)
+init_from: null    # MLflow run id to start from (fine-tuning) or to evaluate
+force: false       # rerun even if this configuration already has a finished run
+
+mlflow:
+  tracking_uri: null   # null: sqlite:///<root>/mlflow.db; any URI works, e.g. http://127.0.0.1:5000
+  experiment: motorsweep
+
+hydra:
+  job:
+    name: motorsweep
+    chdir: false
+  run:
+    dir: ${oc.env:MOTORSWEEP_HOME,.}/outputs/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
+  sweep:
+    dir: ${oc.env:MOTORSWEEP_HOME,.}/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
+    subdir: ${hydra.job.num}
+  callbacks:
+    mlflow_sweep:
+      _target_: motorsweep.tracking.SweepCallback
+      tracking_uri: ${mlflow.tracking_uri}
+      experiment: ${mlflow.experiment}

@@ -1,0 +1,124 @@
+"""Typed view of the runner's configuration (`conf/config.yaml`).
+
+Hydra merges the YAML onto these dataclasses, so a misspelt top-level key or a wrong type fails at
+start-up with Hydra's own message. The `model`, `loss` and `dataset` groups are typed by their own
+modules (each model, loss and dataset kind has its own dataclass) and checked by `validate()` before
+anything heavy runs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
+
+from motorsweep.signals import TARGETS
+
+
+@dataclass
+class TrainerConfig:
+    optimizer: str = "adam"  # adam | sgd
+    lr: float = 1e-3
+    momentum: float = 0.9  # sgd only
+    weight_decay: float = 0.0
+    lr_schedule: str = "none"  # none | cosine | plateau
+    batch_size: int = 256
+    epochs: int = 20
+    patience: int = 5  # early stopping on validation loss, in epochs
+    grad_clip: Optional[float] = 1.0  # max gradient norm; null turns clipping off
+    train_stride: int = 1  # hop between training windows
+    windows_per_epoch: Optional[int] = None  # random subset of training windows per epoch; null = all
+    val_windows: Optional[int] = 20000  # fixed subset of validation windows for the epoch loss
+    device: str = "auto"  # auto | cpu | cuda | cuda:N
+    amp: bool = True  # mixed precision (bf16 autocast) when on CUDA
+    num_workers: int = 0  # DataLoader workers; 0 avoids joblib/loky crashes with forked workers
+    threads: Optional[int] = None  # torch intra-op threads; null keeps torch's default
+    progress: bool = True
+
+
+@dataclass
+class EvalConfig:
+    splits: list[str] = field(default_factory=lambda: ["val", "test"])
+    # Leave out this many steps at both ends of every experiment: half the largest window of the
+    # paper's sweep (200), so every model is scored on the same time steps (SPEC section 4).
+    margin: int = 100
+    step: int = 1  # score every `step`-th time step (same for all models => rows stay comparable)
+    max_experiments: Optional[int] = None  # score only the first N experiments of a split
+    batch_size: int = 2048
+    sc_window: int = 100  # signal-complexity window (SPEC section 7)
+    sc_stride: int = 10
+    figure_seconds: float = 20.0  # span of the prediction figure
+
+
+@dataclass
+class MlflowConfig:
+    tracking_uri: Optional[str] = None  # null: sqlite:///<root>/mlflow.db
+    experiment: str = "motorsweep"
+
+
+@dataclass
+class DebugConfig:
+    # Fault injection for tests: make the training loss NaN at this optimiser step.
+    nan_at_step: Optional[int] = None
+
+
+@dataclass
+class RunConfig:
+    model: Any = None
+    loss: Any = None
+    dataset: Any = None
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    mlflow: MlflowConfig = field(default_factory=MlflowConfig)
+    debug: DebugConfig = field(default_factory=DebugConfig)
+    window: int = 100
+    target: str = "i_d"  # i_d | i_q | torque | all
+    seed: int = 0
+    mode: str = "train"  # train | evaluate
+    init_from: Optional[str] = None  # MLflow run id: start from (or, in evaluate mode, score) its weights
+    force: bool = False  # rerun even when a finished run with the same configuration hash exists
+    sweep: Any = None  # name of the sweep file that set this run up (sweeps/NAME.yaml), if any
+
+
+def register() -> None:
+    ConfigStore.instance().store(name="motorsweep_schema", node=RunConfig)
+
+
+# Keys that do not change a run's numbers: they stay out of its configuration hash, so moving a sweep to
+# another machine, store or launcher still finds its finished runs.
+_UNSHAPING = ("mlflow", "force", "sweep", "trainer.device", "trainer.num_workers", "trainer.threads",
+              "trainer.progress", "eval.batch_size")
+
+
+def targets_of(target: str) -> list[str]:
+    """'all' -> the three targets; a single name -> [name]; anything else is a clear error."""
+    if target == "all":
+        return list(TARGETS)
+    if target not in TARGETS:
+        raise ValueError(f"target={target!r} is not one of {', '.join(TARGETS)} or 'all'")
+    return [target]
+
+
+def resolved(cfg: DictConfig) -> dict:
+    """The run's configuration as a plain dict, interpolations resolved, without Hydra's node."""
+    out = OmegaConf.to_container(cfg, resolve=True)
+    out.pop("hydra", None)
+    return out
+
+
+def config_hash(cfg: dict) -> str:
+    """sha256 (16 hex) of everything that shapes a run's result."""
+    shaped = json.loads(json.dumps(cfg, sort_keys=True, default=str))
+    for dotted in _UNSHAPING:
+        node = shaped
+        *parents, leaf = dotted.split(".")
+        for p in parents:
+            node = node.get(p, {}) if isinstance(node, dict) else {}
+        if isinstance(node, dict):
+            node.pop(leaf, None)
+    blob = json.dumps(shaped, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]

@@ -1,0 +1,169 @@
+"""One training loop for all 14 models: a module, a loss, batches of windows.
+
+Nothing here knows which model it trains; the differences live in the models (their output mode) and
+the loss (which handles seq2seq and middle-value predictions alike).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from collections.abc import Callable
+from contextlib import nullcontext
+from dataclasses import dataclass, field
+
+import torch
+from torch.utils.data import DataLoader, Dataset, RandomSampler, Subset
+
+from motorsweep.config import TrainerConfig
+from motorsweep.progress import Progress
+
+
+class NonFiniteLoss(RuntimeError):
+    """The training or validation loss became NaN or infinite: the run stops and is marked failed."""
+
+
+@dataclass
+class TrainResult:
+    best_state: dict
+    best_epoch: int
+    best_val_loss: float
+    epochs_run: int
+    stopped: str  # "epochs" | "early_stopping"
+    history: list[dict] = field(default_factory=list)
+
+
+def pick_device(spec: str = "auto") -> torch.device:
+    """'auto' -> CUDA when present, else CPU; otherwise the named device (a clear error if absent)."""
+    if spec == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    dev = torch.device(spec)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"trainer.device={spec!r} but CUDA is not available here; use auto or cpu")
+    return dev
+
+
+def _autocast(device: torch.device, enabled: bool):
+    # bf16 autocast needs no gradient scaler; CPU runs stay in float32 so results are reproducible.
+    if enabled and device.type == "cuda":
+        dtype = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+        return torch.autocast("cuda", dtype=dtype)
+    return nullcontext()
+
+
+def _loader(ds: Dataset, batch_size: int, num_workers: int, sampler=None, device=None) -> DataLoader:
+    return DataLoader(ds, batch_size=batch_size, sampler=sampler, shuffle=False, num_workers=num_workers,
+                      pin_memory=bool(device is not None and device.type == "cuda"), drop_last=False)
+
+
+def make_optimizer(model: torch.nn.Module, cfg: TrainerConfig) -> torch.optim.Optimizer:
+    if cfg.optimizer == "adam":
+        return torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    if cfg.optimizer == "sgd":
+        return torch.optim.SGD(model.parameters(), lr=cfg.lr, momentum=cfg.momentum,
+                               weight_decay=cfg.weight_decay)
+    raise ValueError(f"trainer.optimizer={cfg.optimizer!r}: use adam or sgd")
+
+
+def make_schedule(opt: torch.optim.Optimizer, cfg: TrainerConfig):
+    if cfg.lr_schedule == "none":
+        return None
+    if cfg.lr_schedule == "cosine":
+        return torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(cfg.epochs, 1))
+    if cfg.lr_schedule == "plateau":
+        return torch.optim.lr_scheduler.ReduceLROnPlateau(opt, patience=max(1, cfg.patience // 2))
+    raise ValueError(f"trainer.lr_schedule={cfg.lr_schedule!r}: use none, cosine or plateau")
+
+
+@torch.no_grad()
+def mean_loss(model, loss_fn, loader: DataLoader, device, amp: bool) -> float:
+    """Sample-weighted mean of the loss over a loader."""
+    model.eval()
+    total, n = 0.0, 0
+    for x, y in loader:
+        x, y = x.to(device, non_blocking=True), y.to(device, non_blocking=True)
+        with _autocast(device, amp):
+            loss = loss_fn(model(x).float(), y)
+        total += float(loss) * len(x)
+        n += len(x)
+    return total / max(n, 1)
+
+
+def fit(model: torch.nn.Module, loss_fn: Callable, train_ds: Dataset, val_ds: Dataset, cfg: TrainerConfig,
+        device: torch.device, seed: int, on_epoch: Callable[[dict], None] | None = None,
+        nan_at_step: int | None = None, log: Callable[[str], None] = print) -> TrainResult:
+    """Train `model` with early stopping on the validation loss; return the best weights.
+
+    train_ds / val_ds yield (x (C_in, W), y (C_out, W)). An epoch is `cfg.windows_per_epoch` windows drawn
+    without replacement (all when null); validation uses a fixed, seeded subset of `cfg.val_windows`.
+    `on_epoch` receives each epoch's record (for tracking). Raises NonFiniteLoss on NaN/inf.
+    """
+    gen = torch.Generator().manual_seed(seed)
+    n_train = len(train_ds) if cfg.windows_per_epoch is None else min(cfg.windows_per_epoch, len(train_ds))
+    sampler = RandomSampler(train_ds, replacement=False, num_samples=n_train, generator=gen)
+    train_loader = _loader(train_ds, cfg.batch_size, cfg.num_workers, sampler, device)
+    if cfg.val_windows is not None and cfg.val_windows < len(val_ds):
+        pick = torch.randperm(len(val_ds), generator=torch.Generator().manual_seed(seed + 1))[: cfg.val_windows]
+        val_ds = Subset(val_ds, sorted(pick.tolist()))
+    val_loader = _loader(val_ds, max(cfg.batch_size, 1024), cfg.num_workers, None, device)
+
+    model.to(device)
+    opt = make_optimizer(model, cfg)
+    schedule = make_schedule(opt, cfg)
+    best_state, best_epoch, best_val = copy.deepcopy(model.state_dict()), 0, math.inf
+    history: list[dict] = []
+    step, bad_epochs, stopped = 0, 0, "epochs"
+    n_batches = len(train_loader)
+
+    for epoch in range(1, cfg.epochs + 1):
+        model.train()
+        t0 = time.perf_counter()
+        total, seen = 0.0, 0
+        with Progress(n_batches, f"epoch {epoch}/{cfg.epochs}", enabled=cfg.progress) as bar:
+            for x, y in train_loader:
+                x, y = x.to(device, non_blocking=True), y.to(device, non_blocking=True)
+                with _autocast(device, cfg.amp):
+                    loss = loss_fn(model(x).float(), y)
+                step += 1
+                if nan_at_step is not None and step >= nan_at_step:
+                    loss = loss * float("nan")  # fault injection (tests)
+                if not torch.isfinite(loss):
+                    raise NonFiniteLoss(f"training loss is {float(loss)} at epoch {epoch}, step {step}")
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                if cfg.grad_clip is not None:
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+                opt.step()
+                total += float(loss.detach()) * len(x)
+                seen += len(x)
+                bar.update(1, extra=f"loss {total / seen:.4g}")
+        train_time = time.perf_counter() - t0
+        val_loss = mean_loss(model, loss_fn, val_loader, device, cfg.amp)
+        if not math.isfinite(val_loss):
+            raise NonFiniteLoss(f"validation loss is {val_loss} at epoch {epoch}")
+        lr = opt.param_groups[0]["lr"]
+        record = {"epoch": epoch, "train/loss": total / max(seen, 1), "val/loss": val_loss, "lr": lr,
+                  "throughput": seen / max(train_time, 1e-9), "epoch_time_s": time.perf_counter() - t0}
+        history.append(record)
+        improved = val_loss < best_val
+        if improved:
+            best_val, best_epoch, bad_epochs = val_loss, epoch, 0
+            best_state = copy.deepcopy(model.state_dict())
+        else:
+            bad_epochs += 1
+        log(f"epoch {epoch}/{cfg.epochs}  train {record['train/loss']:.5g}  val {val_loss:.5g}"
+            f"{' *' if improved else '  '}  lr {lr:.2e}  {record['throughput']:,.0f} win/s"
+            f"  {record['epoch_time_s']:.1f}s")
+        if on_epoch is not None:
+            on_epoch(record)
+        if isinstance(schedule, torch.optim.lr_scheduler.ReduceLROnPlateau):
+            schedule.step(val_loss)
+        elif schedule is not None:
+            schedule.step()
+        if bad_epochs >= cfg.patience:
+            stopped = "early_stopping"
+            break
+
+    model.load_state_dict(best_state)
+    return TrainResult(best_state, best_epoch, best_val, len(history), stopped, history)
