@@ -180,3 +180,17 @@ def test_config_errors_name_what_is_wrong():
         make_loss({"name": "tv_mse", "floor": "a lot"})
     with pytest.raises(ValueError, match=">= 0"):
         make_loss({"name": "tv_mse", "floor": -1.0})
+
+
+def test_follows_pred_device():
+    # The meta device stands in for CUDA here: any tensor made on the CPU inside a loss would fail.
+    devices = ["meta"] + (["cuda"] if torch.cuda.is_available() else [])
+    for device in devices:
+        for pred_shape in ((4, 2, 10), (4, 2)):
+            pred = torch.ones(pred_shape, device=device, requires_grad=True)
+            y = torch.ones(4, 2, 10, device=device)
+            for fn in (mse, tv_mse):
+                loss = fn(pred, y)
+                assert loss.device.type == device and loss.shape == ()
+                loss.backward()
+                assert pred.grad.device.type == device
