@@ -1,0 +1,57 @@
+"""MLflow tracking: the one place in motorsweep that talks to MLflow.
+
+  store   configure(tracking_uri) -> uri, ensure_experiment(name) -> id, tag names, SQLite retries
+  runs    RunLogger (one job's run), flatten_config, git_commit, previous_runs (resume), runs_frame,
+          metric_history, download, load_model
+  sweep   SweepCallback (Hydra: one parent run per multirun), parent_run_id(sweep_dir)
+
+Typical job:
+    configure(cfg.mlflow.tracking_uri); exp = ensure_experiment(cfg.mlflow.experiment)
+    if previous_runs(exp, h) is None:
+        with RunLogger(exp, name, tags, parent_run_id(sweep_dir)) as run:
+            run.log_params(flatten_config(cfg)); ...; run.log_metrics({"train/loss": l}, step=epoch)
+"""
+
+import os
+
+# MLflow reads this when first imported; a sweep has no business phoning home (and often no network).
+os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+
+from motorsweep.tracking.runs import (  # noqa: E402
+    STALE_AFTER_S,
+    STALE_REASON,
+    RunLogger,
+    default_tags,
+    download,
+    failure_summary,
+    flatten_config,
+    git_commit,
+    is_stale,
+    load_model,
+    mark_stale,
+    metric_history,
+    previous_runs,
+    runs_frame,
+)
+from motorsweep.tracking.store import (  # noqa: E402
+    CONFIG_HASH_TAG,
+    FAILURE_TAG,
+    HEARTBEAT_TAG,
+    HOST_TAG,
+    KIND_TAG,
+    PARENT_TAG,
+    PID_TAG,
+    SWEEP_TAG,
+    configure,
+    ensure_experiment,
+    retry_locked,
+)
+from motorsweep.tracking.sweep import PARENT_ENV, PARENT_FILE, SweepCallback, parent_run_id  # noqa: E402
+
+__all__ = [
+    "CONFIG_HASH_TAG", "FAILURE_TAG", "HEARTBEAT_TAG", "HOST_TAG", "KIND_TAG", "PARENT_ENV", "PARENT_FILE",
+    "PARENT_TAG", "PID_TAG", "STALE_AFTER_S", "STALE_REASON", "SWEEP_TAG", "RunLogger", "SweepCallback",
+    "configure", "default_tags", "download", "ensure_experiment", "failure_summary", "flatten_config",
+    "git_commit", "is_stale", "load_model", "mark_stale", "metric_history", "parent_run_id",
+    "previous_runs", "retry_locked", "runs_frame",
+]

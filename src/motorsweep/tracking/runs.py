@@ -1,0 +1,359 @@
+"""One job's MLflow run (`RunLogger`), resume look-ups (`previous_runs`) and the read path for reports.
+
+Runs are written through `MlflowClient` with explicit run ids rather than MLflow's process-global
+"active run", so a job's logging never depends on hidden state.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import logging
+import os
+import subprocess
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import mlflow
+from mlflow import MlflowClient
+from mlflow.entities import Metric, Param, Run, RunTag
+from mlflow.utils.validation import (
+    MAX_METRICS_PER_BATCH,
+    MAX_PARAM_VAL_LENGTH,
+    MAX_PARAMS_TAGS_PER_BATCH,
+    MAX_TAG_VAL_LENGTH,
+)
+
+from motorsweep import __version__
+from motorsweep.tracking.store import (
+    CONFIG_HASH_TAG,
+    FAILURE_TAG,
+    GIT_TAG,
+    HEARTBEAT_TAG,
+    HOST_TAG,
+    KIND_TAG,
+    PARENT_TAG,
+    PID_TAG,
+    VERSION_TAG,
+    hostname,
+    retry_locked,
+)
+
+log = logging.getLogger(__name__)
+
+TRUNCATED = "...[truncated]"
+STALE_REASON = "stale: left running by a process that died"
+# A RUNNING run recorded on another host counts as dead after this long without a log_metrics call.
+STALE_AFTER_S = 2 * 3600.0
+
+
+def _truncate(value: str, limit: int) -> str:
+    return value if len(value) <= limit else value[: limit - len(TRUNCATED)] + TRUNCATED
+
+
+def _param_str(value: Any) -> str:
+    if isinstance(value, (list, tuple)):
+        try:
+            return json.dumps(list(value), default=str)
+        except (TypeError, ValueError):
+            return str(value)
+    return str(value)
+
+
+def flatten_config(cfg: Mapping | Any, sep: str = ".") -> dict[str, str]:
+    """Nested mapping (dict, DictConfig resolved, or dataclass) -> {"a.b.c": "value"}.
+
+    Scalars become `str(value)`, lists become JSON (`[64, 64]`), an empty mapping becomes `{}`."""
+    try:
+        from omegaconf import DictConfig, ListConfig, OmegaConf
+
+        if isinstance(cfg, (DictConfig, ListConfig)):
+            cfg = OmegaConf.to_container(cfg, resolve=True)
+    except ImportError:  # pragma: no cover
+        pass
+    out: dict[str, str] = {}
+
+    def walk(node: Any, key: str) -> None:
+        if dataclasses.is_dataclass(node) and not isinstance(node, type):
+            node = dataclasses.asdict(node)
+        if isinstance(node, Mapping):
+            if not node and key:
+                out[key] = "{}"
+            for k, v in node.items():
+                walk(v, f"{key}{sep}{k}" if key else str(k))
+        else:
+            out[key] = _param_str(node)
+
+    walk(cfg, "")
+    return out
+
+
+@functools.lru_cache(maxsize=1)
+def git_commit() -> str | None:
+    """HEAD of the git checkout this package is imported from; None when not in git (or no git)."""
+    try:
+        result = subprocess.run(["git", "-C", str(Path(__file__).resolve().parent), "rev-parse", "HEAD"],
+                                capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    commit = result.stdout.strip()
+    return commit if result.returncode == 0 and commit else None
+
+
+def default_tags() -> dict[str, str]:
+    """Tags every motorsweep run carries: who records it (host, pid: for stale detection) and the code."""
+    tags = {HOST_TAG: hostname(), PID_TAG: str(os.getpid()), VERSION_TAG: __version__}
+    commit = git_commit()
+    if commit:
+        tags[GIT_TAG] = commit
+        tags["mlflow.source.git.commit"] = commit  # shown by the MLflow UI
+    return tags
+
+
+def failure_summary(exc: BaseException) -> str:
+    """`ValueError: first line of the message` (what lands in the `motorsweep.failure` tag)."""
+    lines = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {lines[0]}" if lines else type(exc).__name__
+
+
+def download(run_id: str, path: str, dst_path: str | Path | None = None) -> Path:
+    """Fetch artifact `path` (a file or folder) of a run; returns its local path."""
+    if dst_path is not None:
+        Path(dst_path).mkdir(parents=True, exist_ok=True)
+    local = mlflow.artifacts.download_artifacts(run_id=run_id, artifact_path=path,
+                                                dst_path=str(dst_path) if dst_path else None)
+    return Path(local)
+
+
+def load_model(run_id: str, name: str = "model", map_location: Any = None):
+    """The torch module a run stored with `RunLogger.log_model(model, name)`, via mlflow.pytorch.
+
+    The model's classes must be importable (pickle format). `map_location` goes to `torch.load`."""
+    import mlflow.pytorch
+
+    kwargs = {} if map_location is None else {"map_location": map_location}
+    return mlflow.pytorch.load_model(f"runs:/{run_id}/{name}", **kwargs)
+
+
+class RunLogger:
+    """Context manager for one job's run: `with RunLogger(exp_id, "lstm-w100-i_d-s0", tags) as run: ...`.
+
+    Entering creates the run (a child of `parent_run_id` when given) with `default_tags()` added; leaving
+    ends it FINISHED, or FAILED with tag `motorsweep.failure` = the exception's one-line summary when an
+    exception escapes (KILLED for KeyboardInterrupt / SystemExit); the exception is re-raised.
+    """
+
+    def __init__(self, experiment_id: str, run_name: str, tags: Mapping[str, Any] | None = None,
+                 parent_run_id: str | None = None) -> None:
+        self.experiment_id = str(experiment_id)
+        self.run_name = run_name
+        self.tags = dict(tags or {})
+        self.parent_run_id = parent_run_id
+        self.run_id: str | None = None
+        self._client = MlflowClient()
+        self._ended = False
+
+    # -- lifecycle
+    def __enter__(self) -> RunLogger:
+        tags = {**default_tags(), **{k: _truncate(str(v), MAX_TAG_VAL_LENGTH) for k, v in self.tags.items()}}
+        if self.parent_run_id:
+            tags[PARENT_TAG] = self.parent_run_id
+        run = retry_locked(self._client.create_run, self.experiment_id, tags=tags, run_name=self.run_name)
+        self.run_id = run.info.run_id
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if self._ended or self.run_id is None:
+            return False
+        if exc is None:
+            self._terminate("FINISHED")
+        else:
+            try:
+                self.fail(failure_summary(exc), status="FAILED" if isinstance(exc, Exception) else "KILLED")
+            except Exception:  # never hide the job's own error behind a tracking error
+                log.exception("could not mark MLflow run %s failed", self.run_id)
+        return False
+
+    def _terminate(self, status: str) -> None:
+        retry_locked(self._client.set_terminated, self.run_id, status)
+        self._ended = True
+
+    def fail(self, reason: str, status: str = "FAILED") -> None:
+        """End the run now as FAILED with tag `motorsweep.failure = reason` (the context exit keeps it)."""
+        self.set_tags({FAILURE_TAG: reason})
+        self._terminate(status)
+
+    # -- logging
+    def set_tags(self, tags: Mapping[str, Any]) -> None:
+        items = [RunTag(k, _truncate(str(v), MAX_TAG_VAL_LENGTH)) for k, v in tags.items()]
+        for i in range(0, len(items), MAX_PARAMS_TAGS_PER_BATCH):
+            retry_locked(self._client.log_batch, self.run_id, tags=items[i:i + MAX_PARAMS_TAGS_PER_BATCH])
+
+    def log_params(self, flat: Mapping[str, Any]) -> None:
+        """Params from a flat mapping (see `flatten_config`), 100 per call; long values end in
+        `...[truncated]`. MLflow params are write-once: a changed value for a logged key raises."""
+        items = [Param(str(k), _truncate(str(v), MAX_PARAM_VAL_LENGTH)) for k, v in flat.items()]
+        for i in range(0, len(items), MAX_PARAMS_TAGS_PER_BATCH):
+            retry_locked(self._client.log_batch, self.run_id, params=items[i:i + MAX_PARAMS_TAGS_PER_BATCH])
+
+    def log_metrics(self, metrics: Mapping[str, float], step: int | None = None) -> None:
+        """All metrics in one `log_batch` call at `step` (e.g. the epoch; default 0), with a heartbeat tag
+        that tells other hosts this run is alive."""
+        now = time.time()
+        items = [Metric(k, float(v), int(now * 1000), int(step or 0)) for k, v in metrics.items()]
+        beat = [RunTag(HEARTBEAT_TAG, str(int(now)))]
+        for i in range(0, max(len(items), 1), MAX_METRICS_PER_BATCH):
+            retry_locked(self._client.log_batch, self.run_id, metrics=items[i:i + MAX_METRICS_PER_BATCH],
+                         tags=beat if i == 0 else ())
+
+    def log_artifact(self, path: str | Path, artifact_path: str | None = None) -> None:
+        """Copy a local file (or folder) into the run's artifacts, under `artifact_path` if given."""
+        path = Path(path)
+        if path.is_dir():
+            self._client.log_artifacts(self.run_id, str(path), artifact_path)
+        else:
+            self._client.log_artifact(self.run_id, str(path), artifact_path)
+
+    def log_dict(self, obj: Mapping[str, Any], file_name: str) -> None:
+        """A JSON (`.json`) or YAML (`.yaml`) artifact from a plain mapping."""
+        self._client.log_dict(self.run_id, dict(obj), file_name)
+
+    def log_text(self, text: str, file_name: str) -> None:
+        self._client.log_text(self.run_id, text, file_name)
+
+    def log_figure(self, fig, file_name: str) -> None:
+        """A matplotlib figure as an image artifact (`.png`, `.svg`, ...)."""
+        self._client.log_figure(self.run_id, fig, file_name)
+
+    def log_model(self, model, name: str = "model", **kwargs) -> str:
+        """Store a torch module with `mlflow.pytorch.log_model` (an MLflow 3 "logged model" linked to this
+        run); returns `runs:/<run_id>/<name>`, which `load_model(run_id, name)` and
+        `mlflow.pytorch.load_model` read. Pickle format (needs the model's classes importable when
+        loading); `kwargs` go to mlflow.pytorch.log_model."""
+        import mlflow.pytorch
+        import torch
+
+        # MLflow files a logged model under the *fluent* current experiment, not the run's one.
+        mlflow.set_experiment(experiment_id=self.experiment_id)
+        kwargs.setdefault("serialization_format", "pickle")  # pt2 needs an input example and tracing
+        kwargs.setdefault("pip_requirements", [f"torch=={torch.__version__.split('+')[0]}"])  # skip inference
+        mlflow.pytorch.log_model(model, name=name, run_id=self.run_id, **kwargs)
+        return f"runs:/{self.run_id}/{name}"
+
+    download = staticmethod(download)
+
+
+# -- resume
+
+
+def _search(client: MlflowClient, experiment_ids: list[str], filter_string: str = "") -> list[Run]:
+    runs: list[Run] = []
+    token = None
+    while True:
+        page = client.search_runs(experiment_ids, filter_string, max_results=1000, page_token=token,
+                                  order_by=["attributes.start_time DESC"])
+        runs.extend(page)
+        token = page.token
+        if not token:
+            return runs
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # exists, owned by someone else
+    try:  # a killed child nobody reaped yet is a zombie: dead for our purpose
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
+def is_stale(run: Run, stale_after_s: float | None = STALE_AFTER_S) -> bool:
+    """True for a RUNNING run whose recording process is gone.
+
+    Same host (tag `motorsweep.host`): the pid in `motorsweep.pid` no longer runs. Another host: no
+    start or heartbeat for `stale_after_s` seconds (None: never judge another host's runs)."""
+    if run.info.status != "RUNNING":
+        return False
+    tags = run.data.tags
+    pid = tags.get(PID_TAG, "")
+    if tags.get(HOST_TAG) == hostname() and pid.isdigit():
+        return not _pid_alive(int(pid))
+    if stale_after_s is None:
+        return False
+    beat_s = float(tags.get(HEARTBEAT_TAG, 0) or 0)
+    last_s = max((run.info.start_time or 0) / 1000.0, beat_s)
+    return time.time() - last_s > stale_after_s
+
+
+def mark_stale(runs: list[Run], stale_after_s: float | None = STALE_AFTER_S) -> list[str]:
+    """Mark the stale ones among `runs` FAILED with `motorsweep.failure = STALE_REASON`; their ids."""
+    client = MlflowClient()
+    marked = []
+    for run in runs:
+        if is_stale(run, stale_after_s):
+            retry_locked(client.set_tag, run.info.run_id, FAILURE_TAG, STALE_REASON)
+            retry_locked(client.set_terminated, run.info.run_id, "FAILED")
+            marked.append(run.info.run_id)
+    return marked
+
+
+def previous_runs(experiment_id: str, config_hash: str, stale_after_s: float | None = STALE_AFTER_S
+                  ) -> Run | None:
+    """The latest FINISHED run tagged `motorsweep.config_hash = config_hash`, or None.
+
+    On the way, runs of that hash left RUNNING by a dead process are marked FAILED (see `is_stale`);
+    a RUNNING run that is still alive is left alone and does not count as finished."""
+    if "'" in config_hash:
+        raise ValueError(f"config hash must not contain quotes: {config_hash!r}")
+    runs = _search(MlflowClient(), [str(experiment_id)], f"tags.`{CONFIG_HASH_TAG}` = '{config_hash}'")
+    mark_stale(runs, stale_after_s)
+    finished = [r for r in runs if r.info.status == "FINISHED"]
+    return finished[0] if finished else None  # newest first
+
+
+# -- read path for reports
+
+
+def _experiment_id(experiment: str) -> str:
+    exp = MlflowClient().get_experiment_by_name(experiment)
+    if exp is not None:
+        return exp.experiment_id
+    return MlflowClient().get_experiment(experiment).experiment_id  # raises naming it when unknown
+
+
+def runs_frame(experiment: str, parent_run_id: str | None = None, filter_string: str | None = None,
+               include_parents: bool = False) -> list[dict[str, Any]]:
+    """Runs of an experiment (name or id) as plain dicts, newest first:
+    `{run_id, run_name, status, start_time, end_time (ms), parent_run_id, tags, params, metrics}`.
+
+    `parent_run_id`: only that sweep's children. `filter_string`: MLflow search syntax, e.g.
+    "tags.`motorsweep.model` = 'lstm'". Sweep parent runs are left out unless `include_parents`.
+    `pandas.json_normalize(rows)` gives a flat table."""
+    clauses = [f"tags.`{PARENT_TAG}` = '{parent_run_id}'"] if parent_run_id else []
+    if filter_string:
+        clauses.append(filter_string)
+    rows = []
+    for run in _search(MlflowClient(), [_experiment_id(experiment)], " and ".join(clauses)):
+        tags = run.data.tags
+        if tags.get(KIND_TAG) == "parent" and not include_parents:
+            continue
+        rows.append({
+            "run_id": run.info.run_id, "run_name": run.info.run_name, "status": run.info.status,
+            "start_time": run.info.start_time, "end_time": run.info.end_time,
+            "parent_run_id": tags.get(PARENT_TAG), "tags": dict(tags), "params": dict(run.data.params),
+            "metrics": dict(run.data.metrics),
+        })
+    return rows
+
+
+def metric_history(run_id: str, key: str) -> list[tuple[int, float]]:
+    """[(step, value), ...] of one metric, in step order (learning curves)."""
+    history = MlflowClient().get_metric_history(run_id, key)
+    return sorted((m.step, m.value) for m in history)
