@@ -1,0 +1,82 @@
+"""Data CLI: python -m motorsweep.data {generate,plot,info} [dataset=NAME] [Hydra overrides]
+
+  generate   make the dataset under <root>/data/ (instant if it exists and verifies); print its folder
+  plot       draw the paper's Figure 1 (first 40 s of an experiment, normalised); print the PNG path
+  info       experiments and hours per split, per-channel min/max/mean with units
+
+Overrides: dataset.n_experiments=4, dataset.sim.motor.J=0.09, experiment=exp0003, seconds=20,
+verify=true (check sha256), force=true (remake), path=/a/dataset/folder (plot/info on a folder).
+The root is the current directory or $MOTORSWEEP_HOME.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from motorsweep import paths
+from motorsweep.data.generate import available_datasets, ensure_dataset
+from motorsweep.data.store import DatasetError, open_dataset
+
+COMMANDS = ("generate", "plot", "info")
+
+
+def run(command: str, cfg: DictConfig) -> None:
+    """One subcommand on a composed config; prints its result to stdout."""
+    if command != "generate" and cfg.get("path"):
+        ds = open_dataset(cfg.path, verify=cfg.verify)
+    else:
+        ds = ensure_dataset(
+            OmegaConf.to_container(cfg.dataset, resolve=True),
+            verify=cfg.verify,
+            force=cfg.force and command == "generate",
+        )
+    if command == "generate":
+        print(ds.path)
+    elif command == "info":
+        print(ds.summary())
+    elif command == "plot":
+        from motorsweep.data.plot import plot_experiment
+
+        print(plot_experiment(ds, cfg.experiment, cfg.seconds))
+
+
+def _fail(msg: str, code: int = 1):
+    print(f"error: {msg}", file=sys.stderr)
+    sys.exit(code)
+
+
+def main() -> None:
+    argv = sys.argv[1:]
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
+        if argv and argv[0] not in ("-h", "--help"):
+            print(f"error: unknown command {argv[0]!r}; use one of {', '.join(COMMANDS)}", file=sys.stderr)
+        print(__doc__.strip(), file=sys.stderr)
+        sys.exit(0 if argv and argv[0] in ("-h", "--help") else 2)
+    command = argv[0]
+    # An unknown dataset name: one line here rather than Hydra's multi-line composition error.
+    for a in argv[1:]:
+        if a.startswith("dataset="):
+            name = a.split("=", 1)[1]
+            if name not in available_datasets():
+                _fail(
+                    f"unknown dataset {name!r}; available: {', '.join(available_datasets())} "
+                    f"(or add {paths.CONF_DIR / 'dataset' / (name + '.yaml')})",
+                    2,
+                )
+    sys.argv = [sys.argv[0], *argv[1:]]  # Hydra sees only the overrides
+
+    @hydra.main(config_path=str(paths.CONF_DIR), config_name="data", version_base="1.3")
+    def _hydra_entry(cfg: DictConfig) -> None:
+        try:
+            run(command, cfg)
+        except (DatasetError, ValueError) as e:
+            _fail(str(e))
+
+    _hydra_entry()
+
+
+if __name__ == "__main__":
+    main()

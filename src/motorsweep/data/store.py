@@ -1,0 +1,326 @@
+"""Datasets on disk: the one place that knows the file format.
+
+A dataset is a folder ``<root>/data/<name>-<hash12>/`` that numpy alone can read::
+
+    manifest.json        what the dataset is (below); written last
+    exp0000.npy          one experiment: float32 array (n_samples, n_channels), C order,
+    exp0001.npy          columns in manifest["channels"] order, one row per sample at
+    ...                  manifest["sample_rate_hz"] (time is implicit: t = row / rate)
+
+``manifest.json`` (UTF-8 JSON)::
+
+    format            "motorsweep-dataset"
+    format_version    1
+    name, hash        the dataset's name and the sha256 of everything that shapes it
+                      (the folder is <name>-<hash[:12]>)
+    kind              "sim" (later: "recordings", "sensor")
+    dataset           the dataset config as given (n_experiments, duration_s, seed, split, ...)
+    seed              the dataset seed (experiment seeds derive from it)
+    source            what made the data; for kind "sim": {"sim_version", "sim_config"} (the
+                      resolved simulator config, every parameter)
+    sample_rate_hz    250.0
+    channels          [{"name", "unit", "description"}, ...] in column order
+    splits            {"train": [ids], "val": [ids], "test": [ids]}
+    experiments       [{"id", "file", "seed", "split", "n_samples", "bytes", "sha256",
+                        "min", "max", "mean"}, ...]   (min/max/mean: per channel, column order)
+    created           UTC time, ISO 8601
+    generator         {"motorsweep_version", "wall_s"}
+
+Reading one experiment with numpy only::
+
+    m = json.load(open(folder / "manifest.json"))
+    x = np.load(folder / m["experiments"][0]["file"], mmap_mode="r")   # (T, C) float32
+
+``sha256`` is the checksum of the whole ``.npy`` file (``sha256sum exp0000.npy`` agrees) and ``bytes``
+its size. Writing goes to ``<name>-<hash12>.tmp-<pid>/`` and the folder is renamed into place only
+after every file and then the manifest are on disk, so an interrupted generation never leaves a
+folder that looks complete. :func:`open_dataset` checks the manifest and every file's size on each
+open (cheap), and the checksums with ``verify=True`` (reads everything: slow on the 100-h set).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+FORMAT = "motorsweep-dataset"
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+SPLITS = ("train", "val", "test")
+TMP_MARK = ".tmp-"
+
+
+class DatasetError(Exception):
+    """A dataset is missing, partial, damaged, or asked for wrongly. The message is one line that
+    names the path or key and says what to do."""
+
+
+class DatasetConfigError(DatasetError, ValueError):
+    """A dataset config is wrong (unknown key, wrong type, impossible value)."""
+
+
+def _damaged(path: Path, what: str) -> DatasetError:
+    return DatasetError(
+        f"dataset {path} is damaged or incomplete: {what}; delete the folder (rm -r {path}) and "
+        f"generate it again (python -m motorsweep.data generate dataset=NAME, or force=true)"
+    )
+
+
+class StoredDataset:
+    """A verified dataset folder. Arrays come back as read-only float32 memmaps (T, C)."""
+
+    def __init__(self, path: Path, manifest: dict[str, Any]):
+        self.path = Path(path)
+        self.manifest = manifest
+        self.name: str = manifest["name"]
+        self.hash: str = manifest["hash"]
+        self.channels: tuple[str, ...] = tuple(c["name"] for c in manifest["channels"])
+        self.units: dict[str, str] = {c["name"]: c["unit"] for c in manifest["channels"]}
+        self.sample_rate_hz: float = float(manifest["sample_rate_hz"])
+        self._by_id = {e["id"]: e for e in manifest["experiments"]}
+
+    def __repr__(self) -> str:
+        return f"StoredDataset({str(self.path)!r}, {len(self._by_id)} experiments)"
+
+    def experiment_ids(self, split: str | None = None) -> list[str]:
+        """Experiment ids of `split` ("train", "val", "test"), or of all experiments for None."""
+        if split is None:
+            return [e["id"] for e in self.manifest["experiments"]]
+        if split not in SPLITS:
+            raise DatasetError(f"unknown split {split!r}; splits are {', '.join(SPLITS)}")
+        return list(self.manifest["splits"][split])
+
+    def experiment(self, exp_id: str) -> dict[str, Any]:
+        """The manifest entry of one experiment (seed, split, n_samples, checksum, stats)."""
+        try:
+            return self._by_id[exp_id]
+        except KeyError:
+            ids = list(self._by_id)
+            raise DatasetError(
+                f"no experiment {exp_id!r} in {self.path}; ids run {ids[0]} .. {ids[-1]}"
+            ) from None
+
+    def load(self, exp_id: str) -> np.ndarray:
+        """One experiment as a read-only float32 memmap of shape (n_samples, len(channels))."""
+        entry = self.experiment(exp_id)
+        file = self.path / entry["file"]
+        try:
+            arr = np.load(file, mmap_mode="r")
+        except (OSError, ValueError) as e:
+            raise _damaged(self.path, f"{entry['file']} cannot be read ({e})") from None
+        expected = (entry["n_samples"], len(self.channels))
+        if arr.shape != expected or arr.dtype != np.float32:
+            raise _damaged(
+                self.path, f"{entry['file']} holds {arr.dtype}{arr.shape}, manifest says float32{expected}"
+            )
+        return arr
+
+    def arrays(self, split: str | None = None) -> list[np.ndarray]:
+        """The memmaps of every experiment of `split` (None: all), in id order."""
+        return [self.load(i) for i in self.experiment_ids(split)]
+
+    def n_samples(self, split: str | None = None) -> int:
+        return sum(self._by_id[i]["n_samples"] for i in self.experiment_ids(split))
+
+    def hours(self, split: str | None = None) -> float:
+        return self.n_samples(split) / self.sample_rate_hz / 3600.0
+
+    def channel_stats(self, split: str | None = None) -> dict[str, dict[str, float]]:
+        """Per channel min, max and mean over `split` (None: all), from the manifest (no reading)."""
+        entries = [self._by_id[i] for i in self.experiment_ids(split)]
+        if not entries:
+            return {}
+        w = np.array([e["n_samples"] for e in entries], dtype=np.float64)
+        lo = np.min([e["min"] for e in entries], axis=0)
+        hi = np.max([e["max"] for e in entries], axis=0)
+        mean = (w[:, None] * np.array([e["mean"] for e in entries])).sum(axis=0) / w.sum()
+        return {
+            c: {"min": float(lo[k]), "max": float(hi[k]), "mean": float(mean[k])}
+            for k, c in enumerate(self.channels)
+        }
+
+    def summary(self) -> str:
+        """A few lines for people: where, what, how much per split, per-channel ranges with units."""
+        m = self.manifest
+        src = m.get("source", {})
+        lines = [
+            f"dataset {self.name} ({m['kind']}) at {self.path}",
+            f"  hash {self.hash[:12]}, seed {m['seed']}, {self.sample_rate_hz:g} Hz, created {m['created']}"
+            + (f", simulator {src['sim_version']}" if "sim_version" in src else ""),
+        ]
+        total = len(self.experiment_ids())
+        parts = [f"{s} {len(self.experiment_ids(s))} ({self.hours(s):.2f} h)" for s in SPLITS]
+        lines.append(f"  experiments: {total}, {self.hours():.2f} h in all; " + ", ".join(parts))
+        lines.append(f"  {'channel':<10} {'unit':<6} {'min':>11} {'max':>11} {'mean':>11}   (all splits)")
+        for c, st in self.channel_stats().items():
+            lines.append(
+                f"  {c:<10} {self.units[c]:<6} {st['min']:>11.4g} {st['max']:>11.4g} {st['mean']:>11.4g}"
+            )
+        return "\n".join(lines)
+
+    def verify(self) -> None:
+        """Check every file's sha256 against the manifest (reads the whole dataset)."""
+        for e in self.manifest["experiments"]:
+            if file_sha256(self.path / e["file"]) != e["sha256"]:
+                raise _damaged(self.path, f"{e['file']} does not match its sha256 in the manifest")
+
+
+def file_sha256(path: Path, block: int = 1 << 22) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(block):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def open_dataset(path: str | os.PathLike, verify: bool = False) -> StoredDataset:
+    """Open and check a dataset folder; `verify=True` also checks every file's sha256.
+
+    Raises DatasetError naming what is wrong: no such folder, a leftover temporary folder of an
+    interrupted generation, no/unreadable manifest, a missing, short or damaged experiment file.
+    """
+    path = Path(path)
+    if TMP_MARK in path.name:
+        raise DatasetError(
+            f"{path} is the temporary folder of an interrupted or running generation, not a dataset; "
+            f"delete it (rm -r {path}) and generate the dataset again"
+        )
+    if not path.is_dir():
+        leftovers = sorted(path.parent.glob(path.name + TMP_MARK + "*")) if path.parent.is_dir() else []
+        hint = f" (an interrupted generation left {leftovers[0]}; delete it)" if leftovers else ""
+        raise DatasetError(
+            f"no dataset at {path}{hint}; make it with: python -m motorsweep.data generate dataset=NAME"
+        )
+    mfile = path / MANIFEST
+    if not mfile.is_file():
+        raise _damaged(path, f"{MANIFEST} is missing")
+    try:
+        manifest = json.loads(mfile.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise _damaged(path, f"{MANIFEST} cannot be read ({e})") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise _damaged(path, f"{MANIFEST} is not a {FORMAT} manifest")
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise DatasetError(
+            f"{path} has format version {manifest.get('format_version')}, this motorsweep reads "
+            f"{FORMAT_VERSION}; generate the dataset again with this version"
+        )
+    for e in manifest["experiments"]:
+        file = path / e["file"]
+        if not file.is_file():
+            raise _damaged(path, f"{e['file']} is missing")
+        size = file.stat().st_size
+        if size != e["bytes"]:
+            raise _damaged(path, f"{e['file']} has {size} bytes, the manifest says {e['bytes']}")
+    ds = StoredDataset(path, manifest)
+    if verify:
+        ds.verify()
+    return ds
+
+
+class _HashingFile:
+    """File wrapper that hashes what passes through write() (numpy writes .npy in blocks)."""
+
+    def __init__(self, f):
+        self.f, self.h, self.n = f, hashlib.sha256(), 0
+
+    def write(self, b) -> int:
+        self.h.update(b)
+        self.n += len(b)
+        return self.f.write(b)
+
+
+class DatasetWriter:
+    """Write a dataset into a temporary folder and rename it into place when complete.
+
+    Use as a context manager: ``add()`` each experiment, then leaving the block writes the manifest
+    (last) and renames ``<final>.tmp-<pid>`` to ``<final>``. An exception inside the block removes
+    the temporary folder; a killed process leaves it behind, where :func:`open_dataset` names it and
+    the next generation of the same dataset deletes it. If another process finished the same
+    dataset first, its folder is kept and this one's is discarded (same hash: same content).
+    """
+
+    def __init__(self, final_path: Path, header: dict[str, Any]):
+        self.final = Path(final_path)
+        self.tmp = self.final.with_name(f"{self.final.name}{TMP_MARK}{os.getpid()}")
+        self.header = header
+        self.experiments: list[dict[str, Any]] = []
+
+    def __enter__(self) -> DatasetWriter:
+        if self.tmp.exists():
+            shutil.rmtree(self.tmp)
+        self.tmp.mkdir(parents=True)
+        return self
+
+    def add(self, exp_id: str, array: np.ndarray, **meta: Any) -> dict[str, Any]:
+        """Write one experiment (T, C) float32 and record it with `meta` (seed, split, ...)."""
+        array = np.ascontiguousarray(array, dtype=np.float32)
+        if array.ndim != 2 or array.shape[1] != len(self.header["channels"]):
+            n_ch = len(self.header["channels"])
+            raise ValueError(f"experiment {exp_id}: expected an array (T, {n_ch}), got {array.shape}")
+        fname = f"{exp_id}.npy"
+        with open(self.tmp / fname, "wb") as f:
+            hf = _HashingFile(f)
+            np.lib.format.write_array(hf, array, allow_pickle=False)
+            f.flush()
+            os.fsync(f.fileno())
+        entry = {
+            "id": exp_id,
+            "file": fname,
+            **meta,
+            "n_samples": int(array.shape[0]),
+            "bytes": hf.n,
+            "sha256": hf.h.hexdigest(),
+            # float32 -> float is exact, so these reproduce a min/max computed from the file
+            "min": [float(v) for v in array.min(axis=0)],
+            "max": [float(v) for v in array.max(axis=0)],
+            "mean": [float(v) for v in array.mean(axis=0, dtype=np.float64)],
+        }
+        self.experiments.append(entry)
+        return entry
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            return
+        self._commit()
+
+    def _commit(self) -> None:
+        splits = {s: [e["id"] for e in self.experiments if e.get("split") == s] for s in SPLITS}
+        manifest = {**self.header, "splits": splits, "experiments": self.experiments}
+        part = self.tmp / (MANIFEST + ".part")
+        with open(part, "w", encoding="utf-8") as f:
+            json.dump(manifest, f, indent=1)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(part, self.tmp / MANIFEST)
+        try:
+            os.rename(self.tmp, self.final)
+        except OSError:
+            if not (self.final / MANIFEST).is_file():
+                raise
+            shutil.rmtree(self.tmp, ignore_errors=True)  # a concurrent writer won the race
+
+
+def remove_leftovers(final_path: Path) -> list[Path]:
+    """Delete temporary folders that interrupted generations of `final_path` left behind.
+
+    Only call this while holding the dataset's generation lock (generate.ensure_dataset does):
+    then no live process owns them.
+    """
+    removed = []
+    for p in sorted(final_path.parent.glob(final_path.name + TMP_MARK + "*")):
+        shutil.rmtree(p, ignore_errors=True)
+        removed.append(p)
+    return removed
+
+
+def channel_entries(names: Iterable[str], units: dict[str, str], descriptions: dict[str, str]) -> list[dict]:
+    return [{"name": n, "unit": units[n], "description": descriptions.get(n, "")} for n in names]
