@@ -1,0 +1,154 @@
+"""The batched simulator API: seeds in, (n_experiments, n_samples, len(CHANNELS)) float32 out.
+
+Logging (see LoggingParams.mode): by default every channel is the **average over each 4 ms interval**
+(u_d, u_q, omega_s, speed_ref, load_ref are piecewise constant per control period, so their mean is
+exact; i_d, i_q, omega_r and torque use the trapezoid rule over the RK4 steps). mode="sample" stores the
+instantaneous value at the end of each interval instead. u_d/u_q are the voltage applied to the motor
+(the drive's command, one control period after it was computed).
+
+Memory is per call: the output array plus a few knot arrays, so the data pipeline can stream chunks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from motorsweep.signals import CHANNELS
+
+from . import kernel as K
+from .params import MotorParams, SimConfig, validate, validate_motor
+from .profiles import draw_profiles, pack_knots
+
+# Bump whenever the simulator's numbers change (datasets hash it).
+SIM_VERSION = "1.0.0"
+
+
+def plant_vector(m: MotorParams) -> np.ndarray:
+    """The kernel's per-experiment plant parameters, float64 (N_PLANT,)."""
+    v = np.empty(K.N_PLANT)
+    v[K.P_RS], v[K.P_RR], v[K.P_LM] = m.Rs, m.Rr, m.Lm
+    v[K.P_LSS], v[K.P_LSR] = m.L_sigma_s, m.L_sigma_r
+    v[K.P_NP], v[K.P_J] = m.pole_pairs, m.J
+    v[K.P_BV], v[K.P_TC] = m.friction_viscous, m.friction_coulomb
+    return v
+
+
+def controller_vector(cfg: SimConfig) -> np.ndarray:
+    """The kernel's controller constants, float64 (N_CTRL,), tuned on the nominal motor cfg.motor."""
+    m, c = cfg.motor, cfg.controller
+    ts = 1.0 / c.control_hz
+    j_el = m.J / m.pole_pairs  # inertia seen by electrical speed: (J/np) d(omega_r)/dt = T
+    sls = m.Ls - m.Lm**2 / m.Lr
+    r_eq = m.Rs + m.Rr * (m.Lm / m.Lr) ** 2  # resistance the current loop sees after decoupling
+    tau_r = m.Lr / m.Rr
+    v = np.empty(K.N_CTRL)
+    v[K.C_TS] = ts
+    v[K.C_SPEED_EVERY] = c.speed_every
+    v[K.C_KP_W] = j_el * 2.0 * c.speed_xi * c.speed_omega0
+    v[K.C_KI_W] = j_el * c.speed_omega0**2
+    v[K.C_ALPHA_W] = 1.0 - math.exp(-c.speed_filter_bw * ts)
+    # PI zero cancels the R/L pole: closed current loop ~ first order at current_bw
+    v[K.C_KP_I] = sls * c.current_bw
+    v[K.C_KI_I] = r_eq * c.current_bw
+    v[K.C_PSI_REF] = c.psi_ref
+    v[K.C_PSI_MIN] = c.psi_min
+    v[K.C_KFORCE] = c.flux_forcing
+    v[K.C_ID_NEG] = c.id_neg_frac * m.I_max
+    v[K.C_UMAX] = m.U_max
+    v[K.C_IMAX] = m.I_max
+    v[K.C_U_FW] = c.fw_voltage_frac * m.U_max
+    v[K.C_FW_GAIN] = c.fw_bw
+    v[K.C_W_BASE] = 2.0 * math.pi * c.fw_ff_base_hz
+    v[K.C_LM] = m.Lm
+    v[K.C_LR] = m.Lr
+    v[K.C_A_FLUX] = 1.0 - math.exp(-ts / tau_r)
+    v[K.C_SIGLS] = sls
+    v[K.C_KT] = 1.5 * m.pole_pairs * m.Lm / m.Lr
+    v[K.C_INV_TAUR] = 1.0 / tau_r
+    v[K.C_LOAD_EPS] = cfg.load.speed_eps
+    v[K.C_LOAD_CLIP] = 1.0 if cfg.load.clip_to_drive else 0.0
+    v[K.C_SUBSTEPS] = cfg.integration.substeps
+    v[K.C_PER_LOG] = round(c.control_hz / cfg.logging.rate_hz)
+    v[K.C_LOG_AVG] = 1.0 if cfg.logging.mode == "average" else 0.0
+    return v
+
+
+def n_samples(cfg: SimConfig, duration_s: float) -> int:
+    """Logged samples for `duration_s` seconds (rounded to whole log intervals)."""
+    return int(round(duration_s * cfg.logging.rate_hz))
+
+
+def _check_args(cfg, seeds, duration_s, motors):
+    if not isinstance(duration_s, (int, float)) or not math.isfinite(duration_s) or duration_s <= 0:
+        raise ValueError(f"simulate: duration_s={duration_s!r} is invalid: must be a finite number > 0")
+    if n_samples(cfg, duration_s) < 1:
+        raise ValueError(f"simulate: duration_s={duration_s!r} is shorter than one log interval "
+                         f"(1/{cfg.logging.rate_hz} s)")
+    for s in seeds:
+        if not isinstance(s, (int, np.integer)) or s < 0:
+            raise ValueError(f"simulate: seed {s!r} is invalid: seeds are non-negative integers")
+    if motors is not None:
+        if len(motors) != len(seeds):
+            raise ValueError(f"simulate: motors has {len(motors)} entries for {len(seeds)} seeds")
+        for i, m in enumerate(motors):
+            if not isinstance(m, MotorParams):
+                raise ValueError(f"simulate: motors[{i}] is a {type(m).__name__}, expected MotorParams")
+            validate_motor(m, prefix=f"motors[{i}]")
+
+
+def run_chunk(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
+              motors: Sequence[MotorParams] | None = None, with_diag: bool = False,
+              knots: list | None = None):
+    """One kernel call for `seeds`; returns (out (n, T, C) float32, diag (n, N_DIAG) float64).
+
+    `knots` (for tests) replaces the drawn profiles: a list of (t_speed, speed, t_load, load) per seed.
+    """
+    n = len(seeds)
+    motors = list(motors) if motors is not None else [cfg.motor] * n
+    plant = np.stack([plant_vector(m) for m in motors])
+    if knots is None:
+        knots = [draw_profiles(int(s), cfg.profile, cfg.motor, duration_s) for s in seeds]
+    ts_k, vs_k = pack_knots([(k[0], k[1]) for k in knots])
+    tl_k, vl_k = pack_knots([(k[2], k[3]) for k in knots])
+    out = np.empty((n, n_samples(cfg, duration_s), len(CHANNELS)), dtype=np.float32)
+    diag = np.zeros((n, K.N_DIAG))
+    K.simulate_batch(plant, controller_vector(cfg), ts_k, vs_k, tl_k, vl_k, out, diag, with_diag)
+    return out, diag
+
+
+def simulate(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
+             motors: Sequence[MotorParams] | None = None,
+             progress: Callable[[int, int], None] | None = None,
+             chunk_size: int = 16) -> np.ndarray:
+    """Simulate one experiment per seed.
+
+    cfg: the SimConfig (controller tuned on cfg.motor); seeds: one non-negative int per experiment (it
+    draws that experiment's speed and load references); duration_s: length of every experiment, s;
+    motors: optional MotorParams per experiment for the plant (default cfg.motor for all);
+    progress: optional callable(done_experiments, total), called after each chunk of `chunk_size`.
+
+    Returns float32 (n_experiments, n_samples, len(CHANNELS)), channels in CHANNELS order, 250 Hz.
+    """
+    if not isinstance(cfg, SimConfig):
+        raise ValueError(f"simulate: cfg is a {type(cfg).__name__}; build one with sim_config()")
+    validate(cfg)
+    seeds = [int(s) if isinstance(s, (int, np.integer)) and not isinstance(s, bool) else s for s in seeds]
+    _check_args(cfg, seeds, duration_s, motors)
+    n = len(seeds)
+    out = np.empty((n, n_samples(cfg, duration_s), len(CHANNELS)), dtype=np.float32)
+    for a in range(0, n, chunk_size):
+        b = min(n, a + chunk_size)
+        sub = None if motors is None else motors[a:b]
+        out[a:b], _ = run_chunk(cfg, seeds[a:b], duration_s, sub)
+        if progress is not None:
+            progress(b, n)
+    return out
+
+
+def config_dict(cfg: SimConfig) -> dict:
+    """`dataclasses.asdict(cfg)` plus SIM_VERSION: what a dataset hash should cover."""
+    return {"sim_version": SIM_VERSION, **dataclasses.asdict(cfg)}
