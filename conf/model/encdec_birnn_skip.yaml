@@ -1,0 +1,12 @@
+# BiRNN-Skip (SPEC section 5, family encdec).
+# Mirrors EncDecBiRNNSkipConfig in src/motorsweep/models/registry.py (same keys and defaults).
+name: encdec_birnn_skip
+channels: [32, 64, 128, 256]
+kernels: [10, 7, 5, 3]
+strides: [1, 1, 1, 1]
+skip: recurrent
+recurrence: rnn
+bidirectional: true
+diag_shared: true
+diag_u_std: 0.01
+diag_impl: fast

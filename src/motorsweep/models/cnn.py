@@ -1,0 +1,79 @@
+"""CNN benchmark (SPEC section 5, `cnn_*`) and the length arithmetic of unpadded convolutions."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+
+def conv_lengths(window: int, kernels: Sequence[int], strides: Sequence[int]) -> list[int]:
+    """Sequence length after each unpadded Conv1d: [W, L_1, ..., L_n] (a value < 1 means too short)."""
+    lengths = [window]
+    for k, s in zip(kernels, strides, strict=True):
+        lengths.append((lengths[-1] - k) // s + 1)
+    return lengths
+
+
+def min_conv_window(kernels: Sequence[int], strides: Sequence[int]) -> int:
+    """Smallest window for which every unpadded Conv1d of the stack has an output of length >= 1."""
+    length = 1
+    for k, s in zip(reversed(kernels), reversed(strides), strict=True):
+        length = (length - 1) * s + k
+    return length
+
+
+def conv_stack(in_channels: int, channels: Sequence[int], kernels: Sequence[int], strides: Sequence[int]):
+    """Conv1d + ReLU per layer (no padding), as an nn.ModuleList of nn.Sequential(conv, relu)."""
+    layers, c_in = nn.ModuleList(), in_channels
+    for c, k, s in zip(channels, kernels, strides, strict=True):
+        layers.append(nn.Sequential(nn.Conv1d(c_in, c, k, stride=s), nn.ReLU()))
+        c_in = c
+    return layers
+
+
+class ConvNet(nn.Module):
+    """Conv1d+ReLU stack -> flatten -> Linear+ReLU per head size -> Linear to the outputs.
+
+    Input (B, C_in, W); output (B, C_out): the prediction for time index W // 2. The flatten size
+    channels[-1] * L_n follows from W (the authors hard-coded it for W = 100).
+    """
+
+    output_mode = "middle"
+
+    def __init__(
+        self,
+        window: int,
+        in_channels: int,
+        out_channels: int,
+        channels: Sequence[int],
+        kernels: Sequence[int],
+        strides: Sequence[int],
+        head: Sequence[int] = (128,),
+        dropout: float = 0.0,
+    ):
+        super().__init__()
+        if window < min_conv_window(kernels, strides):
+            raise ValueError(f"ConvNet needs a window of at least {min_conv_window(kernels, strides)}, got {window}")
+        self.window, self.in_channels, self.out_channels = window, in_channels, out_channels
+        self.convs = conv_stack(in_channels, channels, kernels, strides)
+        layers: list[nn.Module] = [nn.Flatten()]
+        width = channels[-1] * conv_lengths(window, kernels, strides)[-1]
+        for size in head:
+            layers += [nn.Linear(width, size), nn.ReLU()]
+            if dropout > 0:
+                layers.append(nn.Dropout(dropout))
+            width = size
+        layers.append(nn.Linear(width, out_channels))
+        self.head = nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """x: (B, C_in, W) -> (B, C_out)."""
+        if x.shape[1:] != (self.in_channels, self.window):
+            raise ValueError(
+                f"ConvNet was built for inputs (B, {self.in_channels}, {self.window}), got {tuple(x.shape)}"
+            )
+        for conv in self.convs:
+            x = conv(x)
+        return self.head(x)

@@ -1,0 +1,52 @@
+"""RNN and LSTM benchmarks (SPEC section 5, `rnn_*`, `lstm_*`): one prediction per time step."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+
+class RecurrentNet(nn.Module):
+    """Stacked nn.RNN / nn.LSTM over the window, then the same small MLP at every step.
+
+    Input (B, C_in, W); output (B, C_out, W). The head is Linear(hidden, head[0]) + ReLU ... -> Linear to
+    C_out, applied per time step (the paper's "1 Recurrent -> 2 Linear"). The recurrent layers keep their
+    own nonlinearity (ReLU for the paper's RNN, the gates for the LSTM).
+    """
+
+    output_mode = "seq2seq"
+
+    def __init__(
+        self,
+        cell: str,
+        in_channels: int,
+        out_channels: int,
+        hidden_size: int = 32,
+        num_layers: int = 1,
+        head: Sequence[int] = (256,),
+        nonlinearity: str = "relu",
+        dropout: float = 0.0,
+    ):
+        super().__init__()
+        self.in_channels, self.out_channels = in_channels, out_channels
+        kwargs = dict(num_layers=num_layers, batch_first=True, dropout=dropout if num_layers > 1 else 0.0)
+        if cell == "rnn":
+            self.rnn = nn.RNN(in_channels, hidden_size, nonlinearity=nonlinearity, **kwargs)
+        elif cell == "lstm":
+            self.rnn = nn.LSTM(in_channels, hidden_size, **kwargs)
+        else:
+            raise ValueError(f"cell must be 'rnn' or 'lstm', got {cell!r}")
+        layers: list[nn.Module] = []
+        width = hidden_size
+        for size in head:
+            layers += [nn.Linear(width, size), nn.ReLU()]
+            width = size
+        layers.append(nn.Linear(width, out_channels))
+        self.head = nn.Sequential(*layers)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """x: (B, C_in, W) -> (B, C_out, W)."""
+        h, _ = self.rnn(x.transpose(1, 2))  # (B, W, hidden)
+        return self.head(h).transpose(1, 2)
