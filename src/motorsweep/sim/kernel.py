@@ -11,7 +11,9 @@ x = (i_d, i_q, psi_d, psi_q, W) with W the mechanical speed, rad/s:
     sigma Ls di/dt = u - Rs i - j omega_s sigma Ls i - (Lm/Lr)(dpsi/dt + j omega_s psi)
     T            = 1.5 np (Lm/Lr)(psi_d i_q - psi_q i_d)
     J dW/dt      = T - T_load - T_friction
-Voltage u and frame speed omega_s are held over each control period (RK4 substeps inside it).
+Voltage u and frame speed omega_s are held over each control period (RK4 substeps inside it). The
+load torque (and Coulomb friction) is sampled at the start of each RK4 step and held over that step;
+viscous friction and everything electrical are evaluated at every RK4 stage.
 
 Parameter vectors (built by simulate.py; the index constants below are the contract):
     plant (n, N_PLANT): per experiment, the motor that is simulated.
@@ -47,15 +49,14 @@ N_DIAG = 10
 
 
 @numba.njit(cache=True, inline="always")
-def _deriv(i_d, i_q, p_d, p_q, w, ud_s, uq_s, w_s, t_load_ref, t_clip,
-           g, hr, mr, a_r, b_r, kt, npp, inv_j, bv, tc, eps2):
+def _deriv(i_d, i_q, p_d, p_q, w, ud_s, uq_s, w_s, t_held, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv):
     """Time derivatives of the plant state and the electromagnetic torque (N*m).
 
     The current equations are the plant's with dpsi/dt substituted (same model, fewer operations):
         di_d/dt = u_d/sLs - g i_d + w_s i_q + hr psi_d + mr w_e psi_q
         di_q/dt = u_q/sLs - g i_q - w_s i_d + hr psi_q - mr w_e psi_d
     with g = (Rs + (Lm/Lr) Lm/tau_r)/sLs, hr = (Lm/Lr)/(tau_r sLs), mr = (Lm/Lr)/sLs, w_e = np W;
-    ud_s, uq_s are u/sLs.
+    ud_s, uq_s are u/sLs; t_held is the load + Coulomb-friction torque held over the RK4 step, N*m.
     """
     w_e = npp * w
     w_sl = w_s - w_e  # slip pulsation, rad/s
@@ -65,13 +66,7 @@ def _deriv(i_d, i_q, p_d, p_q, w, ud_s, uq_s, w_s, t_load_ref, t_clip,
     di_d = ud_s - g * i_d + w_s * i_q + hr * p_d + mw * p_q
     di_q = uq_s - g * i_q - w_s * i_d + hr * p_q - mw * p_d
     torque = kt * (p_d * i_q - p_q * i_d)
-    sgn = w / math.sqrt(w * w + eps2)  # smoothed sign of the speed
-    t_load = t_load_ref * sgn
-    if t_load > t_clip:
-        t_load = t_clip
-    elif t_load < -t_clip:
-        t_load = -t_clip
-    dw = inv_j * (torque - t_load - bv * w - tc * sgn)
+    dw = inv_j * (torque - t_held - bv * w)
     return di_d, di_q, dp_d, dp_q, dw, torque
 
 
@@ -292,31 +287,31 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
             if with_diag:
                 # u and the load change at t_k: the trapezoid's left end uses this period's values
                 p_in_prev = 1.5 * (u_d_app * i_d + u_q_app * i_q)
-                sgn0 = w / math.sqrt(w * w + eps2)
-                tl0 = min(max(load_ref * sgn0, -t_clip), t_clip)
-                p_l_prev = (tl0 + bv * w + tc * sgn0) * w
                 u_abs = math.sqrt(u_d_app * u_d_app + u_q_app * u_q_app)
                 if u_abs > diag[D_UPEAK]:
                     diag[D_UPEAK] = u_abs
             ud_s = u_d_app * inv_sls
             uq_s = u_q_app * inv_sls
             for _s in range(n_sub):
+                # Load and Coulomb friction are sampled at the step's start and held over it (12 kHz):
+                # their smoothed sign costs a sqrt and a division, kept off the RK4 stages' critical path.
+                sgn = w / math.sqrt(w * w + eps2)
+                t_l = load_ref * sgn
+                t_l = min(max(t_l, -t_clip), t_clip) + tc * sgn
+                if with_diag:
+                    p_l_prev = (t_l + bv * w) * w
                 k1d, k1q, k1pd, k1pq, k1w, _t1 = _deriv(
-                    i_d, i_q, p_d, p_q, w, ud_s, uq_s, w_s, load_ref, t_clip,
-                    g, hr, mr, a_r, b_r, kt, npp, inv_j, bv, tc, eps2)
+                    i_d, i_q, p_d, p_q, w, ud_s, uq_s, w_s, t_l, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv)
                 hh = 0.5 * h
                 k2d, k2q, k2pd, k2pq, k2w, _t2 = _deriv(
                     i_d + hh * k1d, i_q + hh * k1q, p_d + hh * k1pd, p_q + hh * k1pq, w + hh * k1w,
-                    ud_s, uq_s, w_s, load_ref, t_clip,
-                    g, hr, mr, a_r, b_r, kt, npp, inv_j, bv, tc, eps2)
+                    ud_s, uq_s, w_s, t_l, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv)
                 k3d, k3q, k3pd, k3pq, k3w, _t3 = _deriv(
                     i_d + hh * k2d, i_q + hh * k2q, p_d + hh * k2pd, p_q + hh * k2pq, w + hh * k2w,
-                    ud_s, uq_s, w_s, load_ref, t_clip,
-                    g, hr, mr, a_r, b_r, kt, npp, inv_j, bv, tc, eps2)
+                    ud_s, uq_s, w_s, t_l, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv)
                 k4d, k4q, k4pd, k4pq, k4w, _t4 = _deriv(
                     i_d + h * k3d, i_q + h * k3q, p_d + h * k3pd, p_q + h * k3pq, w + h * k3w,
-                    ud_s, uq_s, w_s, load_ref, t_clip,
-                    g, hr, mr, a_r, b_r, kt, npp, inv_j, bv, tc, eps2)
+                    ud_s, uq_s, w_s, t_l, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv)
                 h6 = h / 6.0
                 i_d += h6 * (k1d + 2.0 * (k2d + k3d) + k4d)
                 i_q += h6 * (k1q + 2.0 * (k2q + k3q) + k4q)
@@ -335,10 +330,7 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
                     p_in = 1.5 * (u_d_app * i_d + u_q_app * i_q)
                     p_cu = 1.5 * (rs * (i_d * i_d + i_q * i_q) + rr * (ir_d * ir_d + ir_q * ir_q))
                     p_m = torque * w
-                    sgn = w / math.sqrt(w * w + eps2)
-                    tl = load_ref * sgn
-                    tl = min(max(tl, -t_clip), t_clip)
-                    p_l = (tl + bv * w + tc * sgn) * w
+                    p_l = (t_l + bv * w) * w
                     diag[D_EIN] += 0.5 * h * (p_in + p_in_prev)
                     diag[D_ECU] += 0.5 * h * (p_cu + p_cu_prev)
                     diag[D_EMECH] += 0.5 * h * (p_m + p_m_prev)
