@@ -133,20 +133,19 @@ def experiment_seed(dataset_seed: int, index: int) -> int:
 def assign_splits(n: int, fractions: SplitFractions, seed: int) -> list[str]:
     """Split label of each of `n` experiments: a seeded shuffle cut by the fractions.
 
-    Counts are rounded, with at least one experiment in every split of non-zero fraction when n
-    allows, and the remainder in train.
+    val and test counts are rounded (at least one each when their fraction is non-zero), train gets
+    the rest; with very few experiments train keeps at least one, taken from test, then val.
     """
     frac = {s: float(getattr(fractions, s)) for s in SPLITS}
-    counts = {s: int(round(frac[s] * n)) for s in ("val", "test")}
-    for s in ("val", "test"):
-        if frac[s] > 0 and counts[s] == 0 and n > sum(1 for v in frac.values() if v > 0) - 1:
-            counts[s] = 1
+    counts = {s: max(int(round(frac[s] * n)), 1 if frac[s] > 0 else 0) for s in ("val", "test")}
     counts["train"] = n - counts["val"] - counts["test"]
-    if counts["train"] < 0 or (frac["train"] > 0 and counts["train"] == 0):
-        raise DatasetConfigError(
-            f"dataset.split {frac} leaves no training experiment out of n_experiments={n}; "
-            f"use more experiments or a larger train fraction"
-        )
+    # too few left for train: take from test first, then val (validation picks the models)
+    while counts["train"] < (1 if frac["train"] > 0 else 0):
+        take = max(("test", "val"), key=counts.get)
+        if counts[take] == 0:
+            raise DatasetConfigError(f"dataset.split {frac} leaves no training experiment out of {n}")
+        counts[take] -= 1
+        counts["train"] += 1
     order = np.random.default_rng([int(seed), 0x5B1]).permutation(n)
     labels = [""] * n
     cut = 0
