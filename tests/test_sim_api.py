@@ -26,6 +26,24 @@ def test_defaults_are_the_spec_motor():
     assert dataclasses.asdict(sim_config())["controller"]["psi_ref"] == 1.0
 
 
+def test_magnetising_curve_of_the_saturating_motor():
+    from motorsweep.sim import plant
+    from motorsweep.sim.simulate import plant_vector
+
+    m = sim_config({"motor": {"saturation": True}}).motor
+    v = plant_vector(m)
+    args = (v[plant.P_LU_INV], v[plant.P_K1], v[plant.P_K2], v[plant.P_C2], v[plant.P_C3])
+    i_rated, _ = plant.mag_current(m.psi_nom, *args)
+    assert i_rated == pytest.approx(m.psi_nom / m.Lm)  # through the rated point
+    i_low, slope = plant.mag_current(0.5, *args)
+    assert i_low == pytest.approx(0.5 / m.Lm_unsat) and slope == pytest.approx(1 / m.Lm_unsat)
+    # incremental inductance falls with flux (convex curve), faster above the high knee
+    slopes = [plant.mag_current(p, *args)[1] for p in (0.6, 0.9, 1.2, 1.45, 1.6)]
+    assert all(a < b for a, b in zip(slopes, slopes[1:]))
+    with pytest.raises(ValueError, match="motor.Lm_unsat"):
+        sim_config({"motor": {"Lm_unsat": 0.1}})
+
+
 def test_overrides_merge_onto_defaults():
     cfg = sim_config({"motor": {"J": 0.09}, "logging": {"mode": "sample"}})
     assert isinstance(cfg, SimConfig)

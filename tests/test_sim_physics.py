@@ -37,8 +37,9 @@ def step_knots(speed_points, load_points):
 STEADY_CASES = [(200.0, 15.0), (-300.0, 20.0), (420.0, 10.0), (100.0, -25.0), (-420.0, -20.0)]
 
 
-def test_steady_state_torque_equals_load_plus_friction_and_speed_tracks():
-    cfg = sim_config({"motor": {"friction_viscous": 0.004, "friction_coulomb": 0.4}})
+@pytest.mark.parametrize("saturation", [False, True])
+def test_steady_state_torque_equals_load_plus_friction_and_speed_tracks(saturation):
+    cfg = sim_config({"motor": {"friction_viscous": 0.004, "friction_coulomb": 0.4, "saturation": saturation}})
     m = cfg.motor
     knots = [step_knots([(0, 0), (0.5, w), (100, w)], [(0, 0), (1.0, 0), (1.001, tl), (100, tl)])
              for w, tl in STEADY_CASES]
@@ -68,6 +69,17 @@ def _hard_profile():
     return step_knots(speed, load)
 
 
+def test_saturated_motor_magnetises_like_the_linear_one_at_rated_flux_only():
+    """Same drive, same references: equal i_d at rated flux (the curve passes the rated point), a
+    different operating point in field weakening (there the saturated motor's Lm is larger)."""
+    knots = [step_knots([(0, 0), (0.3, w), (100, w)], [(0, 0), (100, 0)]) for w in (150.0, 430.0)]
+    lin, _ = run_chunk(CFG, [0, 1], 2.0, knots=knots)
+    sat, _ = run_chunk(sim_config({"motor": {"saturation": True}}), [0, 1], 2.0, knots=knots)
+    i_d = C["i_d"]
+    assert sat[0, -50:, i_d].mean() == pytest.approx(lin[0, -50:, i_d].mean(), rel=1e-3)
+    assert abs(sat[1, -50:, i_d].mean() - lin[1, -50:, i_d].mean()) > 0.05 * lin[1, -50:, i_d].mean()
+
+
 def test_voltage_and_current_limits_hold_over_whole_profiles():
     out_hard, diag_hard = run_chunk(CFG, [0], 7.0, with_diag=True, knots=[_hard_profile()])
     out_rand, diag_rand = run_chunk(CFG, [11, 12], 30.0, with_diag=True)
@@ -86,8 +98,8 @@ def test_voltage_and_current_limits_hold_over_whole_profiles():
     assert abs(x[int(3.4 * 250), C["omega_r"]] + 2 * math.pi * 70) < 0.01 * 2 * math.pi * 70
 
 
-def _energy_residuals(substeps):
-    cfg = sim_config({"integration": {"substeps": substeps}})
+def _energy_residuals(substeps, saturation=False):
+    cfg = sim_config({"integration": {"substeps": substeps}, "motor": {"saturation": saturation}})
     _, d = run_chunk(cfg, [0], 7.0, with_diag=True, knots=[_hard_profile()])
     d = d[0]
     electric = d[K.D_EIN] - d[K.D_ECU] - d[K.D_EMECH] - (d[K.D_WMAG1] - d[K.D_WMAG0])
@@ -96,13 +108,17 @@ def _energy_residuals(substeps):
     return electric, mechanic, scale, d
 
 
-def test_power_balance_within_integration_error():
-    """1.5 (u_d i_d + u_q i_q) = copper loss + T W + dW_mag/dt, integrated over a hard profile."""
-    e3, m3, scale, d = _energy_residuals(3)
+@pytest.mark.parametrize("saturation", [False, True])
+def test_power_balance_within_integration_error(saturation):
+    """1.5 (u_d i_d + u_q i_q) = copper loss + T W + dW_mag/dt, integrated over a hard profile.
+
+    Also J dW/dt balance: electromagnetic work = load + friction work + kinetic energy change.
+    """
+    e3, m3, scale, d = _energy_residuals(3, saturation)
     assert d[K.D_ECU] > 1e3 and d[K.D_EIN] > 1e3  # a real energy flow, not an idle motor
     assert abs(e3) < 1e-6 * scale and abs(m3) < 1e-6 * scale
     # the residual is the trapezoid rule's error, not a modelling error: it shrinks as h^2
-    e6, m6, _, _ = _energy_residuals(6)
+    e6, m6, _, _ = _energy_residuals(6, saturation)
     assert 0.15 < e6 / e3 < 0.35 and 0.15 < m6 / m3 < 0.35
 
 

@@ -1,22 +1,20 @@
-"""The numba kernel: plant (RK4) + indirect rotor-flux-oriented controller + load + logger.
+"""The numba kernel: indirect rotor-flux-oriented controller + load + 250 Hz logger around the plant.
 
 Everything per experiment is scalar float64 locals; nothing is allocated inside the time loop. One call
 runs a batch of experiments in parallel (`prange`); each experiment is independent and its arithmetic
-does not depend on the thread that runs it, so results are bit-identical for any thread count. fastmath
-stays off for the same reason. Works unchanged under NUMBA_DISABLE_JIT=1 (then prange is range).
+does not depend on the thread that runs it, so results are bit-identical for any thread count or batch.
+fastmath stays off for the same reason. Works unchanged under NUMBA_DISABLE_JIT=1 (prange is range).
 
-Plant (SPEC section 2), in the frame rotating at omega_s (the controller's frame), state
-x = (i_d, i_q, psi_d, psi_q, W) with W the mechanical speed, rad/s:
-    dpsi/dt      = -psi/tau_r + (Lm/tau_r) i - j (omega_s - np W) psi
-    sigma Ls di/dt = u - Rs i - j omega_s sigma Ls i - (Lm/Lr)(dpsi/dt + j omega_s psi)
-    T            = 1.5 np (Lm/Lr)(psi_d i_q - psi_q i_d)
-    J dW/dt      = T - T_load - T_friction
-Voltage u and frame speed omega_s are held over each control period (RK4 substeps inside it). The
-load torque (and Coulomb friction) is sampled at the start of each RK4 step and held over that step;
-viscous friction and everything electrical are evaluated at every RK4 stage.
+Time structure, per control period Ts (4 kHz), at t_k:
+  1. the controller samples i_d, i_q (in its own frame) and W, and computes the frame speed omega_s used
+     now and the voltage u_k, applied during the *next* period (one-sample computation delay);
+  2. the plant (plant.py) is integrated over [t_k, t_k+1] with `substeps` RK4 steps, the voltage computed
+     one period earlier and omega_s held; load and Coulomb friction are sampled at the start of each RK4
+     step and held over it (their smoothed sign is a sqrt + division, kept off the stages' critical path);
+  3. every `per_log` periods one row of the output is written (average or sample, see simulate.py).
 
-Parameter vectors (built by simulate.py; the index constants below are the contract):
-    plant (n, N_PLANT): per experiment, the motor that is simulated.
+Parameter vectors (built by simulate.py; the index constants are the contract):
+    plant (n, N_PLANT): per experiment, the motor that is simulated (layout in plant.py).
     ctrl  (N_CTRL,):    controller constants, derived from the nominal motor the drive is tuned for.
 """
 
@@ -25,11 +23,16 @@ from __future__ import annotations
 import math
 
 import numba
-import numpy as np
 
-# plant vector layout
-P_RS, P_RR, P_LM, P_LSS, P_LSR, P_NP, P_J, P_BV, P_TC = range(9)
-N_PLANT = 9
+from .plant import (
+    N_PLANT,
+    P_BV, P_C2, P_C3, P_J, P_K1, P_K2, P_LM, P_LSR, P_LSS, P_LU_INV, P_NP, P_RR, P_RS, P_SAT, P_TC,
+    magnetic_energy,
+    mag_current,
+    rk4_linear,
+    rk4_sat,
+    sat_currents,
+)
 
 # controller vector layout
 (C_TS, C_SPEED_EVERY, C_KP_W, C_KI_W, C_ALPHA_W, C_KP_I, C_KI_I, C_PSI_REF, C_PSI_MIN, C_KFORCE,
@@ -49,28 +52,6 @@ N_DIAG = 10
 
 
 @numba.njit(cache=True, inline="always")
-def _deriv(i_d, i_q, p_d, p_q, w, ud_s, uq_s, w_s, t_held, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv):
-    """Time derivatives of the plant state and the electromagnetic torque (N*m).
-
-    The current equations are the plant's with dpsi/dt substituted (same model, fewer operations):
-        di_d/dt = u_d/sLs - g i_d + w_s i_q + hr psi_d + mr w_e psi_q
-        di_q/dt = u_q/sLs - g i_q - w_s i_d + hr psi_q - mr w_e psi_d
-    with g = (Rs + (Lm/Lr) Lm/tau_r)/sLs, hr = (Lm/Lr)/(tau_r sLs), mr = (Lm/Lr)/sLs, w_e = np W;
-    ud_s, uq_s are u/sLs; t_held is the load + Coulomb-friction torque held over the RK4 step, N*m.
-    """
-    w_e = npp * w
-    w_sl = w_s - w_e  # slip pulsation, rad/s
-    dp_d = -a_r * p_d + b_r * i_d + w_sl * p_q
-    dp_q = -a_r * p_q + b_r * i_q - w_sl * p_d
-    mw = mr * w_e
-    di_d = ud_s - g * i_d + w_s * i_q + hr * p_d + mw * p_q
-    di_q = uq_s - g * i_q - w_s * i_d + hr * p_q - mw * p_d
-    torque = kt * (p_d * i_q - p_q * i_d)
-    dw = inv_j * (torque - t_held - bv * w)
-    return di_d, di_q, dp_d, dp_q, dw, torque
-
-
-@numba.njit(cache=True, inline="always")
 def _knot_value(tk, vk, ptr, t):
     """Advance the knot pointer to the segment holding `t`; return (value, ptr)."""
     last = tk.shape[0] - 2
@@ -85,26 +66,16 @@ def _knot_value(tk, vk, ptr, t):
 
 
 @numba.njit(cache=True)
-def _magnetic_energy(i_d, i_q, p_d, p_q, lm, lss, lsr):
-    """Energy stored in the windings' fields, J (1.5 x the dq-frame value, amplitude-invariant frame)."""
-    lr = lm + lsr
-    ir_d = (p_d - lm * i_d) / lr
-    ir_q = (p_q - lm * i_q) / lr
-    im_d = i_d + ir_d
-    im_q = i_q + ir_q
-    return 0.75 * (lss * (i_d * i_d + i_q * i_q) + lsr * (ir_d * ir_d + ir_q * ir_q)
-                   + lm * (im_d * im_d + im_q * im_q))
-
-
-@numba.njit(cache=True)
 def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
     """One experiment: fill `out` (n_log, N_CH) float32 and, if with_diag, `diag` (N_DIAG,) float64."""
     # --- plant constants (the simulated motor) ---
     rs = plant[P_RS]
     rr = plant[P_RR]
     lm = plant[P_LM]
-    ls = lm + plant[P_LSS]
-    lr = lm + plant[P_LSR]
+    lss = plant[P_LSS]
+    lsr = plant[P_LSR]
+    ls = lm + lss
+    lr = lm + lsr
     npp = plant[P_NP]
     inv_j = 1.0 / plant[P_J]
     bv = plant[P_BV]
@@ -118,6 +89,15 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
     g = inv_sls * (rs + kr * b_r)
     hr = inv_sls * kr * a_r
     mr = inv_sls * kr
+    sat = plant[P_SAT] > 0.5
+    inv_lss = 1.0 / lss
+    inv_lsr = 1.0 / lsr
+    lu_inv = plant[P_LU_INV]
+    k1 = plant[P_K1]
+    k2 = plant[P_K2]
+    c2 = plant[P_C2]
+    c3 = plant[P_C3]
+    kt_s = 1.5 * npp
     # --- controller constants (the nominal motor the drive is tuned for) ---
     ts = ctrl[C_TS]
     speed_every = int(ctrl[C_SPEED_EVERY])
@@ -150,11 +130,21 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
     h = ts / n_sub
     n_log = out.shape[0]
 
-    # --- initial state: magnetised at rated flux, at rest, no load ---
-    i_d = psi_ref / lm
+    # --- initial state: magnetised at the flux reference, at rest, no load (i_r = 0, i_s = i_m) ---
+    # x_d, x_q: the first two states, stator current (linear) or stator flux (saturating model)
+    if sat:
+        i_d = mag_current(psi_ref, lu_inv, k1, k2, c2, c3)[0]
+        x_d = lss * i_d + psi_ref
+    else:
+        i_d = psi_ref / lm
+        x_d = i_d
     i_q = 0.0
+    x_q = 0.0
     p_d = psi_ref
     p_q = 0.0
+    ir_d = 0.0
+    ir_q = 0.0
+    psi_m = psi_ref
     w = 0.0
     w_f = 0.0
     psi_est = psi_ref
@@ -177,13 +167,12 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
 
     if with_diag:
         diag[:] = 0.0
-        diag[D_WMAG0] = _magnetic_energy(i_d, i_q, p_d, p_q, lm, plant[P_LSS], plant[P_LSR])
+        diag[D_WMAG0] = magnetic_energy(i_d, i_q, ir_d, ir_q, psi_m, lm, lss, lsr, sat, lu_inv, k1, k2, c2, c3)
         diag[D_K0] = 0.5 * plant[P_J] * w * w
     p_in_prev = 0.0
     p_l_prev = 0.0
     p_m_prev = torque * w
-    p_cu_prev = 1.5 * (rs * (i_d * i_d + i_q * i_q)
-                       + rr * ((p_d - lm * i_d) ** 2 + (p_q - lm * i_q) ** 2) / (lr * lr))
+    p_cu_prev = 1.5 * rs * (i_d * i_d + i_q * i_q)
 
     # trapezoid accumulators of one log interval; *_0 = value at the interval's start
     i_d0 = i_d
@@ -300,33 +289,28 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
                 t_l = min(max(t_l, -t_clip), t_clip) + tc * sgn
                 if with_diag:
                     p_l_prev = (t_l + bv * w) * w
-                k1d, k1q, k1pd, k1pq, k1w, _t1 = _deriv(
-                    i_d, i_q, p_d, p_q, w, ud_s, uq_s, w_s, t_l, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv)
-                hh = 0.5 * h
-                k2d, k2q, k2pd, k2pq, k2w, _t2 = _deriv(
-                    i_d + hh * k1d, i_q + hh * k1q, p_d + hh * k1pd, p_q + hh * k1pq, w + hh * k1w,
-                    ud_s, uq_s, w_s, t_l, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv)
-                k3d, k3q, k3pd, k3pq, k3w, _t3 = _deriv(
-                    i_d + hh * k2d, i_q + hh * k2q, p_d + hh * k2pd, p_q + hh * k2pq, w + hh * k2w,
-                    ud_s, uq_s, w_s, t_l, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv)
-                k4d, k4q, k4pd, k4pq, k4w, _t4 = _deriv(
-                    i_d + h * k3d, i_q + h * k3q, p_d + h * k3pd, p_q + h * k3pq, w + h * k3w,
-                    ud_s, uq_s, w_s, t_l, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv)
-                h6 = h / 6.0
-                i_d += h6 * (k1d + 2.0 * (k2d + k3d) + k4d)
-                i_q += h6 * (k1q + 2.0 * (k2q + k3q) + k4q)
-                p_d += h6 * (k1pd + 2.0 * (k2pd + k3pd) + k4pd)
-                p_q += h6 * (k1pq + 2.0 * (k2pq + k3pq) + k4pq)
-                w += h6 * (k1w + 2.0 * (k2w + k3w) + k4w)
-                torque = kt * (p_d * i_q - p_q * i_d)
+                if sat:
+                    x_d, x_q, p_d, p_q, w = rk4_sat(
+                        x_d, x_q, p_d, p_q, w, h, u_d_app, u_q_app, w_s, t_l, rs, rr, inv_lss, inv_lsr,
+                        lu_inv, k1, k2, c2, c3, kt_s, npp, inv_j, bv)
+                    i_d, i_q, ir_d, ir_q, psi_m = sat_currents(
+                        x_d, x_q, p_d, p_q, inv_lss, inv_lsr, lu_inv, k1, k2, c2, c3)
+                    torque = kt_s * (x_d * i_q - x_q * i_d)
+                else:
+                    x_d, x_q, p_d, p_q, w = rk4_linear(
+                        x_d, x_q, p_d, p_q, w, h, ud_s, uq_s, w_s, t_l, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv)
+                    i_d = x_d
+                    i_q = x_q
+                    torque = kt * (p_d * i_q - p_q * i_d)
                 a_id += i_d
                 a_iq += i_q
                 a_w += w
                 a_tq += torque
                 if with_diag:
                     # power terms at the step's end; trapezoid with the previous end (error O(h^2))
-                    ir_d = (p_d - lm * i_d) / lr
-                    ir_q = (p_q - lm * i_q) / lr
+                    if not sat:
+                        ir_d = (p_d - lm * i_d) / lr
+                        ir_q = (p_q - lm * i_q) / lr
                     p_in = 1.5 * (u_d_app * i_d + u_q_app * i_q)
                     p_cu = 1.5 * (rs * (i_d * i_d + i_q * i_q) + rr * (ir_d * ir_d + ir_q * ir_q))
                     p_m = torque * w
@@ -384,7 +368,7 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
         tq0 = torque
 
     if with_diag:
-        diag[D_WMAG1] = _magnetic_energy(i_d, i_q, p_d, p_q, lm, plant[P_LSS], plant[P_LSR])
+        diag[D_WMAG1] = magnetic_energy(i_d, i_q, ir_d, ir_q, psi_m, lm, lss, lsr, sat, lu_inv, k1, k2, c2, c3)
         diag[D_K1] = 0.5 * plant[P_J] * w * w
 
 

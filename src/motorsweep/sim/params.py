@@ -38,10 +38,11 @@ class MotorParams:
     T_nom: float = 25.0  # rated torque, N*m
     f_nom: float = 50.0  # rated frequency, Hz
     psi_nom: float = 1.0  # rated rotor flux, Wb
-    # Main-flux saturation (plant only, for the sensor surrogate). Not implemented yet: must stay False.
+    # Main-flux saturation (plant only, for the sensor surrogate; curve in plant.py): linear with
+    # Lm_unsat below the low knee, through (psi_nom, psi_nom/Lm), stiffer above the high knee.
     saturation: bool = False
     Lm_unsat: float = 0.210  # H
-    psi_knee_low: float = 0.7  # Wb
+    psi_knee_low: float = 0.7  # Wb, |main flux|
     psi_knee_high: float = 1.5  # Wb
 
     @property
@@ -160,8 +161,11 @@ def validate_motor(m: MotorParams, prefix: str = "motor") -> None:
         v = getattr(m, k)
         if not (math.isfinite(v) and v >= 0):
             _fail(f"{prefix}.{k}", v, "must be >= 0")
-    if m.saturation:
-        _fail(f"{prefix}.saturation", m.saturation, "main-flux saturation is not implemented yet")
+    if m.Lm_unsat <= m.Lm:
+        _fail(f"{prefix}.Lm_unsat", m.Lm_unsat, f"must exceed {prefix}.Lm={m.Lm} (saturation lowers Lm)")
+    if not m.psi_knee_low < m.psi_nom < m.psi_knee_high:
+        _fail(f"{prefix}.psi_knee_low/high", (m.psi_knee_low, m.psi_knee_high),
+              f"must bracket {prefix}.psi_nom={m.psi_nom}")
 
 
 def validate(cfg: SimConfig) -> None:

@@ -20,6 +20,7 @@ import numpy as np
 from motorsweep.signals import CHANNELS
 
 from . import kernel as K
+from . import plant as P
 from .params import MotorParams, SimConfig, validate, validate_motor
 from .profiles import draw_profiles, pack_knots
 
@@ -28,12 +29,18 @@ SIM_VERSION = "1.0.0"
 
 
 def plant_vector(m: MotorParams) -> np.ndarray:
-    """The kernel's per-experiment plant parameters, float64 (N_PLANT,)."""
-    v = np.empty(K.N_PLANT)
-    v[K.P_RS], v[K.P_RR], v[K.P_LM] = m.Rs, m.Rr, m.Lm
-    v[K.P_LSS], v[K.P_LSR] = m.L_sigma_s, m.L_sigma_r
-    v[K.P_NP], v[K.P_J] = m.pole_pairs, m.J
-    v[K.P_BV], v[K.P_TC] = m.friction_viscous, m.friction_coulomb
+    """The kernel's per-experiment plant parameters, float64 (N_PLANT,) (layout in plant.py)."""
+    v = np.zeros(P.N_PLANT)
+    v[P.P_RS], v[P.P_RR], v[P.P_LM] = m.Rs, m.Rr, m.Lm
+    v[P.P_LSS], v[P.P_LSR] = m.L_sigma_s, m.L_sigma_r
+    v[P.P_NP], v[P.P_J] = m.pole_pairs, m.J
+    v[P.P_BV], v[P.P_TC] = m.friction_viscous, m.friction_coulomb
+    v[P.P_SAT] = 1.0 if m.saturation else 0.0
+    k1, k2 = m.psi_knee_low, m.psi_knee_high
+    # curve through the rated point (psi_nom, psi_nom/Lm), see plant.py
+    c2 = (m.psi_nom / m.Lm - m.psi_nom / m.Lm_unsat) / (m.psi_nom - k1) ** 2
+    v[P.P_LU_INV], v[P.P_K1], v[P.P_K2] = 1.0 / m.Lm_unsat, k1, k2
+    v[P.P_C2], v[P.P_C3] = c2, 4.0 * c2 / (k2 - k1)
     return v
 
 
@@ -109,7 +116,7 @@ def run_chunk(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
     """
     n = len(seeds)
     motors = list(motors) if motors is not None else [cfg.motor] * n
-    plant = np.stack([plant_vector(m) for m in motors])
+    plant = np.stack([plant_vector(m) for m in motors]) if n else np.zeros((0, P.N_PLANT))
     if knots is None:
         knots = [draw_profiles(int(s), cfg.profile, cfg.motor, duration_s) for s in seeds]
     ts_k, vs_k = pack_knots([(k[0], k[1]) for k in knots])
