@@ -39,7 +39,7 @@ def test_magnetising_curve_of_the_saturating_motor():
     assert i_low == pytest.approx(0.5 / m.Lm_unsat) and slope == pytest.approx(1 / m.Lm_unsat)
     # incremental inductance falls with flux (convex curve), faster above the high knee
     slopes = [plant.mag_current(p, *args)[1] for p in (0.6, 0.9, 1.2, 1.45, 1.6)]
-    assert all(a < b for a, b in zip(slopes, slopes[1:]))
+    assert all(a < b for a, b in zip(slopes, slopes[1:], strict=False))
     with pytest.raises(ValueError, match="motor.Lm_unsat"):
         sim_config({"motor": {"Lm_unsat": 0.1}})
 

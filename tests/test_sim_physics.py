@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from motorsweep.signals import CHANNELS
-from motorsweep.sim import sim_config, simulate
 from motorsweep.sim import kernel as K
+from motorsweep.sim import sim_config, simulate
 from motorsweep.sim.simulate import run_chunk
 
 C = {name: i for i, name in enumerate(CHANNELS)}
@@ -28,8 +28,8 @@ W_BASE = 2 * math.pi * CFG.motor.f_nom  # base speed, electrical rad/s
 
 def step_knots(speed_points, load_points):
     """Knots from [(time_s, value), ...] lists for speed (electrical rad/s) and load (N*m)."""
-    ts, vs = map(np.array, zip(*speed_points))
-    tl, vl = map(np.array, zip(*load_points))
+    ts, vs = map(np.array, zip(*speed_points, strict=True))
+    tl, vl = map(np.array, zip(*load_points, strict=True))
     return ts.astype(float), vs.astype(float), tl.astype(float), vl.astype(float)
 
 
@@ -39,12 +39,13 @@ STEADY_CASES = [(200.0, 15.0), (-300.0, 20.0), (420.0, 10.0), (100.0, -25.0), (-
 
 @pytest.mark.parametrize("saturation", [False, True])
 def test_steady_state_torque_equals_load_plus_friction_and_speed_tracks(saturation):
-    cfg = sim_config({"motor": {"friction_viscous": 0.004, "friction_coulomb": 0.4, "saturation": saturation}})
+    friction = {"friction_viscous": 0.004, "friction_coulomb": 0.4}
+    cfg = sim_config({"motor": {**friction, "saturation": saturation}})
     m = cfg.motor
     knots = [step_knots([(0, 0), (0.5, w), (100, w)], [(0, 0), (1.0, 0), (1.001, tl), (100, tl)])
              for w, tl in STEADY_CASES]
     out, _ = run_chunk(cfg, list(range(len(knots))), 3.0, knots=knots)
-    for (w_ref, tl_ref), x in zip(STEADY_CASES, out):
+    for (w_ref, tl_ref), x in zip(STEADY_CASES, out, strict=True):
         last = x[-125:]  # the final 0.5 s, long after the load step at 1 s
         w_r = last[:, C["omega_r"]].mean()
         w_mech = w_r / m.pole_pairs

@@ -25,10 +25,23 @@ import math
 import numba
 
 from .plant import (
-    N_PLANT,
-    P_BV, P_C2, P_C3, P_J, P_K1, P_K2, P_LM, P_LSR, P_LSS, P_LU_INV, P_NP, P_RR, P_RS, P_SAT, P_TC,
-    magnetic_energy,
+    P_BV,
+    P_C2,
+    P_C3,
+    P_J,
+    P_K1,
+    P_K2,
+    P_LM,
+    P_LSR,
+    P_LSS,
+    P_LU_INV,
+    P_NP,
+    P_RR,
+    P_RS,
+    P_SAT,
+    P_TC,
     mag_current,
+    magnetic_energy,
     rk4_linear,
     rk4_sat,
     sat_currents,
@@ -167,7 +180,8 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
 
     if with_diag:
         diag[:] = 0.0
-        diag[D_WMAG0] = magnetic_energy(i_d, i_q, ir_d, ir_q, psi_m, lm, lss, lsr, sat, lu_inv, k1, k2, c2, c3)
+        diag[D_WMAG0] = magnetic_energy(
+            i_d, i_q, ir_d, ir_q, psi_m, lm, lss, lsr, sat, lu_inv, k1, k2, c2, c3)
         diag[D_K0] = 0.5 * plant[P_J] * w * w
     p_in_prev = 0.0
     p_l_prev = 0.0
@@ -298,7 +312,8 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
                     torque = kt_s * (x_d * i_q - x_q * i_d)
                 else:
                     x_d, x_q, p_d, p_q, w = rk4_linear(
-                        x_d, x_q, p_d, p_q, w, h, ud_s, uq_s, w_s, t_l, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv)
+                        x_d, x_q, p_d, p_q, w, h, ud_s, uq_s, w_s, t_l,
+                        g, hr, mr, a_r, b_r, kt, npp, inv_j, bv)
                     i_d = x_d
                     i_q = x_q
                     torque = kt * (p_d * i_q - p_q * i_d)
@@ -368,7 +383,8 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
         tq0 = torque
 
     if with_diag:
-        diag[D_WMAG1] = magnetic_energy(i_d, i_q, ir_d, ir_q, psi_m, lm, lss, lsr, sat, lu_inv, k1, k2, c2, c3)
+        diag[D_WMAG1] = magnetic_energy(
+            i_d, i_q, ir_d, ir_q, psi_m, lm, lss, lsr, sat, lu_inv, k1, k2, c2, c3)
         diag[D_K1] = 0.5 * plant[P_J] * w * w
 
 
