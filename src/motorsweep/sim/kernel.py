@@ -163,7 +163,8 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
     psi_est = psi_ref
     integ_w = 0.0
     t_ref = 0.0
-    integ_d = rs * i_d  # the d voltage that holds the initial current at standstill
+    # the d integrator holds the standstill voltage Rs i_d beyond the decoupling feed-forward
+    integ_d = rs * i_d + kr_c * inv_taur_c * psi_ref
     integ_q = 0.0
     dpsi = 0.0
     u_mag = 0.0

@@ -7,6 +7,21 @@ instantaneous value at the end of each interval instead. u_d/u_q are the voltage
 (the drive's command, one control period after it was computed).
 
 Memory is per call: the output array plus a few knot arrays, so the data pipeline can stream chunks.
+
+The drive (kernel.py), tuned on cfg.motor even when `motors` gives the plant other parameters:
+  * speed PI every 500 us on the filtered (2 pi 500 rad/s) electrical speed, Kp = (J/np) 2 xi w0,
+    Ki = (J/np) w0^2, conditional-integration anti-windup; torque limited to 1.5 np (Lm/Lr) psi_est
+    sqrt(Imax^2 - i_d*^2), i.e. what Imax allows at the present (estimated) flux;
+  * flux reference: 1 Wb, a 1/omega feed-forward above fw_ff_base_hz, corrected by an integral loop that
+    holds the commanded |u| at fw_voltage_frac x 326.6 V (voltage-feedback field weakening);
+  * i_d* = (psi* + k (psi* - psi_est)) / Lm (flux forcing, so field weakening keeps up with fast speed
+    ramps; may go down to -id_neg_frac x Imax), i_q* = T* / (1.5 np (Lm/Lr) psi_est), |i*| <= Imax;
+    psi_est is the drive's rotor-flux model (nominal tau_r) driven by the measured i_d; it equals psi* in
+    steady state and is used where SPEC writes psi_r* so that orientation holds during flux transients;
+  * slip = (Lm/tau_r) i_q* / psi_est, omega_s = np W_measured + slip;
+  * dq current PIs, Kp = sigma Ls w_c, Ki = R' w_c (w_c = current_bw), decoupling feed-forward
+    (-omega_s sigma Ls i_q - (Lm/Lr) psi/tau_r, omega_s sigma Ls i_d + (Lm/Lr) omega_r psi), voltage
+    vector scaled to 326.6 V, integrators frozen while limited.
 """
 
 from __future__ import annotations
