@@ -206,3 +206,15 @@ def test_named_configs_have_the_documented_sizes():
     assert 2 <= sizes["cpu"].n_experiments * sizes["cpu"].duration_s / 3600 <= 8
     assert sizes["tiny"].n_experiments * sizes["tiny"].duration_s <= 600
     assert load_dataset_config("tiny", {"n_experiments": 4}).n_experiments == 4
+
+
+def test_parallel_jobs_generate_a_dataset_once(small, tmp_path):
+    """Sweep jobs that start together: one generates, the others wait for it and open it."""
+    code = ("import sys; from motorsweep.data import ensure_dataset; "
+            f"print(ensure_dataset({small()!r}, root={str(tmp_path)!r}).path)")
+    procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=120) for p in procs]
+    assert all(p.returncode == 0 for p in procs), outs
+    assert outs[0][0] == outs[1][0] and Path(outs[0][0].strip()).is_dir()
+    assert sum("generating small" in err for _, err in outs) == 1

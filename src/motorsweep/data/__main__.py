@@ -4,8 +4,9 @@
   plot       draw the paper's Figure 1 (first 40 s of an experiment, normalised); print the PNG path
   info       experiments and hours per split, per-channel min/max/mean with units
 
-Overrides: dataset.n_experiments=4, dataset.sim.motor.J=0.09, experiment=exp0003, seconds=20,
-verify=true (check sha256), force=true (remake), path=/a/dataset/folder (plot/info on a folder).
+Overrides: dataset.n_experiments=4, dataset.split.test=0.3, +dataset.sim.motor.J=0.09 (simulator keys
+need the +: the sim: node is empty by default), experiment=exp0003, seconds=20, verify=true (check
+every sha256), force=true (remake), path=/a/dataset/folder (plot/info on a folder).
 The root is the current directory or $MOTORSWEEP_HOME.
 """
 

@@ -340,6 +340,7 @@ def generate(cfg: SimDatasetConfig, final_path: Path, progress: bool = True) -> 
                         f"dataset {cfg.name}; check dataset.sim overrides, else report it as a simulator bug"
                     )
                 w.add(f"exp{i:04d}", arr, seed=seed, split=labels[i])
+                del arr  # else the last view keeps its chunk alive while the next one is simulated
             header["generator"]["wall_s"] = round(time.perf_counter() - t0, 3)
     finally:
         reporter.close()
