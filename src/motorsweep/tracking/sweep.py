@@ -78,8 +78,9 @@ class SweepCallback(Callback):
                     self._close("FAILED", f"sweep set-up failed: {type(exc).__name__}")
                 except Exception:
                     pass
+            where = self.tracking_uri or "(default SQLite store)"
             print(f"motorsweep: MLflow tracking could not be set up, so no job was started.\n"
-                  f"  tracking_uri={self.tracking_uri or '(default SQLite store)'} experiment={self.experiment}\n"
+                  f"  tracking_uri={where} experiment={self.experiment}\n"
                   f"  {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
             raise SystemExit(1) from exc
 
