@@ -124,10 +124,11 @@ def _check_args(cfg, seeds, duration_s, motors):
 
 def run_chunk(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
               motors: Sequence[MotorParams] | None = None, with_diag: bool = False,
-              knots: list | None = None):
+              knots: list | None = None, out: np.ndarray | None = None):
     """One kernel call for `seeds`; returns (out (n, T, C) float32, diag (n, N_DIAG) float64).
 
     `knots` (for tests) replaces the drawn profiles: a list of (t_speed, speed, t_load, load) per seed.
+    `out`: optional C-contiguous float32 array of that shape to fill in place (no extra copy).
     """
     n = len(seeds)
     motors = list(motors) if motors is not None else [cfg.motor] * n
@@ -136,7 +137,11 @@ def run_chunk(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
         knots = [draw_profiles(int(s), cfg.profile, cfg.motor, duration_s) for s in seeds]
     ts_k, vs_k = pack_knots([(k[0], k[1]) for k in knots])
     tl_k, vl_k = pack_knots([(k[2], k[3]) for k in knots])
-    out = np.empty((n, n_samples(cfg, duration_s), len(CHANNELS)), dtype=np.float32)
+    shape = (n, n_samples(cfg, duration_s), len(CHANNELS))
+    if out is None:
+        out = np.empty(shape, dtype=np.float32)
+    elif out.shape != shape or out.dtype != np.float32 or not out.flags.c_contiguous:
+        raise ValueError(f"run_chunk: out must be C-contiguous float32 {shape}, got {out.dtype} {out.shape}")
     diag = np.zeros((n, K.N_DIAG))
     K.simulate_batch(plant, controller_vector(cfg), ts_k, vs_k, tl_k, vl_k, out, diag, with_diag)
     return out, diag
@@ -165,7 +170,7 @@ def simulate(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
     for a in range(0, n, chunk_size):
         b = min(n, a + chunk_size)
         sub = None if motors is None else motors[a:b]
-        out[a:b], _ = run_chunk(cfg, seeds[a:b], duration_s, sub)
+        run_chunk(cfg, seeds[a:b], duration_s, sub, out=out[a:b])  # fills the slice in place
         if progress is not None:
             progress(b, n)
     return out
