@@ -134,6 +134,29 @@ def test_same_seed_identical_bytes_and_seeds_differ():
     assert not np.array_equal(a[0, :, C["speed_ref"]], a[2, :, C["speed_ref"]])
 
 
+def test_thread_count_does_not_change_bytes():
+    import numba
+
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = simulate(CFG, [21, 22, 23], 1.0)
+        numba.set_num_threads(before)
+        many = simulate(CFG, [21, 22, 23], 1.0)
+    finally:
+        numba.set_num_threads(before)
+    assert one.tobytes() == many.tobytes()
+
+
+def test_sample_and_average_logging_agree_in_steady_state():
+    knots = [step_knots([(0, 0), (0.3, 250.0), (100, 250.0)], [(0, 0), (0.5, 0), (0.6, 12.0), (100, 12.0)])]
+    avg, _ = run_chunk(CFG, [0], 2.0, knots=knots)
+    smp, _ = run_chunk(sim_config({"logging": {"mode": "sample"}}), [0], 2.0, knots=knots)
+    np.testing.assert_allclose(smp[0, -100:], avg[0, -100:], rtol=2e-3, atol=2e-2)
+    # during the start-up ramp the sample lags the interval's mean by about half an interval
+    assert not np.allclose(smp[0, 10:60, C["omega_r"]], avg[0, 10:60, C["omega_r"]], rtol=1e-3)
+
+
 def test_compiled_matches_pure_python(tmp_path):
     path = tmp_path / "nojit.npy"
     code = ("import numpy as np, sys; from motorsweep.sim import sim_config, simulate; "
