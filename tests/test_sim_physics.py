@@ -99,6 +99,21 @@ def test_voltage_and_current_limits_hold_over_whole_profiles():
     assert abs(x[int(3.4 * 250), C["omega_r"]] + 2 * math.pi * 70) < 0.01 * 2 * math.pi * 70
 
 
+def test_drive_copes_with_a_plant_that_differs_from_its_model():
+    """The sensor surrogate's corner: every parameter off in the bad direction, saturation on; the drive
+    (tuned on the nominal motor) keeps voltage, current and speed under control over random profiles."""
+    import dataclasses
+
+    m = CFG.motor
+    odd = dataclasses.replace(m, Rs=1.2 * m.Rs, Rr=1.3 * m.Rr, Lm=0.9 * m.Lm, J=0.5 * m.J, saturation=True,
+                              friction_viscous=0.002)
+    out, diag = run_chunk(CFG, [1, 5], 32.0, motors=[odd, odd], with_diag=True)
+    assert diag[:, K.D_UPEAK].max() <= U_MAX * (1 + 1e-9)
+    assert diag[:, K.D_IPEAK].max() <= 1.1 * I_MAX, diag[:, K.D_IPEAK]
+    err = np.abs(out[..., C["omega_r"]] - out[..., C["speed_ref"]])
+    assert np.median(err) < 1.0  # rad/s: on the set-points most of the time
+
+
 def _energy_residuals(substeps, saturation=False):
     cfg = sim_config({"integration": {"substeps": substeps}, "motor": {"saturation": saturation}})
     _, d = run_chunk(cfg, [0], 7.0, with_diag=True, knots=[_hard_profile()])

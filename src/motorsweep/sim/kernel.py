@@ -50,8 +50,8 @@ from .plant import (
 # controller vector layout
 (C_TS, C_SPEED_EVERY, C_KP_W, C_KI_W, C_ALPHA_W, C_KP_I, C_KI_I, C_PSI_REF, C_PSI_MIN, C_KFORCE,
  C_UMAX, C_IMAX, C_U_FW, C_FW_GAIN, C_W_BASE, C_LM, C_LR, C_A_FLUX, C_SIGLS, C_KT, C_INV_TAUR,
- C_LOAD_EPS, C_LOAD_CLIP, C_SUBSTEPS, C_PER_LOG, C_LOG_AVG, C_ID_NEG) = range(27)
-N_CTRL = 27
+ C_LOAD_EPS, C_LOAD_CLIP, C_SUBSTEPS, C_PER_LOG, C_LOG_AVG, C_ID_NEG, C_SLIP_MAX) = range(28)
+N_CTRL = 28
 
 # channel columns of the output (motorsweep.signals.CHANNELS order)
 U_D, U_Q, I_D, I_Q, OMEGA_R, OMEGA_S, TORQUE, SPEED_REF, LOAD_REF = range(9)
@@ -123,6 +123,7 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
     psi_min = ctrl[C_PSI_MIN]
     kforce = ctrl[C_KFORCE]
     id_neg_max = ctrl[C_ID_NEG]
+    slip_max = ctrl[C_SLIP_MAX]
     umax = ctrl[C_UMAX]
     imax = ctrl[C_IMAX]
     u_fw = ctrl[C_U_FW]
@@ -136,7 +137,7 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
     inv_taur_c = ctrl[C_INV_TAUR]
     eps = ctrl[C_LOAD_EPS]
     eps2 = eps * eps
-    load_clip = ctrl[C_LOAD_CLIP] > 0.5
+    load_clip = ctrl[C_LOAD_CLIP]  # fraction of the drive's torque limit; 0: no clipping
     n_sub = int(ctrl[C_SUBSTEPS])
     per_log = int(ctrl[C_PER_LOG])
     log_avg = ctrl[C_LOG_AVG] > 0.5
@@ -263,7 +264,14 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
                 iq_ref = iq_max
             elif iq_ref < -iq_max:
                 iq_ref = -iq_max
-            w_s = w_m + lm_c * inv_taur_c * iq_ref / psi_e  # indirect FOC: frame = rotor + slip
+            # indirect FOC: frame = rotor + slip; the slip is bounded (below the breakdown slip) so that a
+            # flux estimate that has collapsed in a transient cannot throw the frame away
+            slip = lm_c * inv_taur_c * iq_ref / psi_e
+            if slip > slip_max:
+                slip = slip_max
+            elif slip < -slip_max:
+                slip = -slip_max
+            w_s = w_m + slip
 
             # dq current PIs with decoupling feed-forward; vector limit; integrators frozen when limited
             e_d = id_ref - i_d
@@ -285,7 +293,7 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
                 integ_d = n_id
                 integ_q = n_iq
 
-            t_clip = t_lim if load_clip else 1e300
+            t_clip = load_clip * t_lim if load_clip > 0.0 else 1e300
 
             # ===== plant over [t_k, t_k+1]: RK4 with the held voltage u_app and frame speed w_s =====
             if with_diag:

@@ -83,7 +83,9 @@ class ControllerParams:
     psi_min: float = 0.15  # floor of the field-weakening flux reference, Wb
     flux_forcing: float = 10.0  # i_d* = (psi* + k (psi* - psi_est)) / Lm: flux loop (1+k)/tau_r
     id_neg_frac: float = 0.5  # flux forcing may drive i_d* down to -this x I_max (fast field weakening)
-    fw_voltage_frac: float = 0.9  # field weakening holds the commanded |u| at this fraction of U_max
+    slip_max: float = 50.0  # |omega_slip| bound, rad/s (the nominal motor's breakdown slip is ~66 rad/s)
+    fw_voltage_frac: float = 0.85  # field weakening holds the commanded |u| at this fraction of U_max: the
+    # rest is headroom for the current loops (also when the plant differs from the nominal motor)
     fw_bw: float = 2.0 * math.pi * 4.0  # voltage-feedback field-weakening loop bandwidth, rad/s
     fw_ff_base_hz: float = 40.0  # feed-forward psi_ref * f_base / |f| above this electrical frequency
 
@@ -94,6 +96,9 @@ class LoadParams:
 
     speed_eps: float = 0.2 * math.pi  # smoothing of sign(W), mechanical rad/s
     clip_to_drive: bool = True  # clip |T_load| to the torque the drive can give at that instant
+    # ... times this: the drive's limit comes from its nominal model, so a plant that differs from it
+    # (motors=...) may need a margin (< 1) to keep an overhauling load from taking control.
+    clip_fraction: float = 1.0
 
 
 @dataclass
@@ -138,8 +143,8 @@ _POSITIVE = {
     "motor": ("Rs", "Rr", "L_sigma_s", "L_sigma_r", "Lm", "pole_pairs", "J", "I_nom", "U_nom", "T_nom",
               "f_nom", "psi_nom", "Lm_unsat", "psi_knee_low", "psi_knee_high"),
     "controller": ("control_hz", "speed_every", "speed_omega0", "speed_xi", "speed_filter_bw", "current_bw",
-                   "psi_ref", "psi_min", "fw_voltage_frac", "fw_bw", "fw_ff_base_hz"),
-    "load": ("speed_eps",),
+                   "slip_max", "psi_ref", "psi_min", "fw_voltage_frac", "fw_bw", "fw_ff_base_hz"),
+    "load": ("speed_eps", "clip_fraction"),
     "profile": ("n_setpoints_min", "n_setpoints_max", "hold_min_s", "hold_max_s", "ramp_min_s",
                 "ramp_max_s"),
     "integration": ("substeps",),

@@ -40,7 +40,7 @@ from .params import MotorParams, SimConfig, validate, validate_motor
 from .profiles import draw_profiles, pack_knots
 
 # Bump whenever the simulator's numbers change (datasets hash it).
-SIM_VERSION = "1.0.0"
+SIM_VERSION = "1.1.0"
 
 
 def plant_vector(m: MotorParams) -> np.ndarray:
@@ -80,6 +80,7 @@ def controller_vector(cfg: SimConfig) -> np.ndarray:
     v[K.C_PSI_MIN] = c.psi_min
     v[K.C_KFORCE] = c.flux_forcing
     v[K.C_ID_NEG] = c.id_neg_frac * m.I_max
+    v[K.C_SLIP_MAX] = c.slip_max
     v[K.C_UMAX] = m.U_max
     v[K.C_IMAX] = m.I_max
     v[K.C_U_FW] = c.fw_voltage_frac * m.U_max
@@ -92,7 +93,7 @@ def controller_vector(cfg: SimConfig) -> np.ndarray:
     v[K.C_KT] = 1.5 * m.pole_pairs * m.Lm / m.Lr
     v[K.C_INV_TAUR] = 1.0 / tau_r
     v[K.C_LOAD_EPS] = cfg.load.speed_eps
-    v[K.C_LOAD_CLIP] = 1.0 if cfg.load.clip_to_drive else 0.0
+    v[K.C_LOAD_CLIP] = cfg.load.clip_fraction if cfg.load.clip_to_drive else 0.0
     v[K.C_SUBSTEPS] = cfg.integration.substeps
     v[K.C_PER_LOG] = round(c.control_hz / cfg.logging.rate_hz)
     v[K.C_LOG_AVG] = 1.0 if cfg.logging.mode == "average" else 0.0
