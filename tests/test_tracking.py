@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import signal
 import socket
+import sqlite3
 import subprocess
 import sys
 import textwrap
@@ -76,6 +77,8 @@ def test_configure_creates_store_and_experiment_artifacts_beside_it(tmp_path):
     assert ensure_experiment("motors") == exp_id  # create-if-missing, then found
     location = MlflowClient().get_experiment(exp_id).artifact_location
     assert location == (tmp_path / "store" / "mlartifacts" / "motors").as_uri()
+    with sqlite3.connect(db) as con:  # write-ahead log: cheap commits, readers never block writers
+        assert con.execute("PRAGMA journal_mode").fetchone() == ("wal",)
 
 
 def test_flatten_config_dotted_keys_and_plain_values():

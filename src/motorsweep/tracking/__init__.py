@@ -16,6 +16,8 @@ import os
 
 # MLflow reads this when first imported; a sweep has no business phoning home (and often no network).
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+# Two "View run ... at: http://..." lines per finished run against a server; the parent run names the sweep.
+os.environ.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")
 
 from motorsweep.tracking.runs import (  # noqa: E402
     STALE_AFTER_S,

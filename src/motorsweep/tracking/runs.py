@@ -46,8 +46,9 @@ log = logging.getLogger(__name__)
 
 TRUNCATED = "...[truncated]"
 STALE_REASON = "stale: left running by a process that died"
-# A RUNNING run recorded on another host counts as dead after this long without a log_metrics call.
+# A RUNNING run recorded on another host counts as dead after this long without a heartbeat.
 STALE_AFTER_S = 2 * 3600.0
+HEARTBEAT_EVERY_S = 60.0  # the heartbeat tag rides on a metrics batch at most this often (it costs a write)
 
 
 def _truncate(value: str, limit: int) -> str:
@@ -155,6 +156,7 @@ class RunLogger:
         self.run_id: str | None = None
         self._client = MlflowClient()
         self._ended = False
+        self._last_beat = 0.0
 
     # -- lifecycle
     def __enter__(self) -> RunLogger:
@@ -200,11 +202,13 @@ class RunLogger:
             retry_locked(self._client.log_batch, self.run_id, params=items[i:i + MAX_PARAMS_TAGS_PER_BATCH])
 
     def log_metrics(self, metrics: Mapping[str, float], step: int | None = None) -> None:
-        """All metrics in one `log_batch` call at `step` (e.g. the epoch; default 0), with a heartbeat tag
-        that tells other hosts this run is alive."""
+        """All metrics in one `log_batch` call at `step` (e.g. the epoch; default 0). At most once a
+        minute the batch also carries the heartbeat tag that tells other hosts this run is alive."""
         now = time.time()
         items = [Metric(k, float(v), int(now * 1000), int(step or 0)) for k, v in metrics.items()]
-        beat = [RunTag(HEARTBEAT_TAG, str(int(now)))]
+        beat = []
+        if now - self._last_beat >= HEARTBEAT_EVERY_S:
+            beat, self._last_beat = [RunTag(HEARTBEAT_TAG, str(int(now)))], now
         for i in range(0, max(len(items), 1), MAX_METRICS_PER_BATCH):
             retry_locked(self._client.log_batch, self.run_id, metrics=items[i:i + MAX_METRICS_PER_BATCH],
                          tags=beat if i == 0 else ())

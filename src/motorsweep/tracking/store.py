@@ -7,15 +7,21 @@ shared SQLite file fragile and are handled here:
      lock beside the database and retries.
   2. writers queue on one file lock; a busy moment gives "database is locked". Writes go through
      `retry_locked`.
+The file is switched to SQLite's write-ahead log (WAL): one fsync per commit instead of several (a
+metrics batch drops from ~30 ms to ~5 ms) and readers such as `mlflow ui` no longer block writers. WAL
+needs every process on one machine (not a network file system): set MOTORSWEEP_SQLITE_WAL=0 there, or
+better use an `mlflow server`.
 """
 
 from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import random
 import re
 import socket
+import sqlite3
 import time
 import urllib.error
 import urllib.request
@@ -112,6 +118,16 @@ def _first_touch_lock(db: Path) -> Iterator[None]:
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
+def _use_wal(db: Path) -> None:
+    """Switch the file to WAL journaling (persistent; a no-op once done). Best effort: the switch needs
+    the file to itself, and a store that stays in rollback mode still works, only slower."""
+    try:
+        with contextlib.closing(sqlite3.connect(db, timeout=5)) as con:
+            con.execute("PRAGMA journal_mode=WAL")
+    except sqlite3.Error as exc:
+        log.debug("could not switch %s to WAL: %s", db, exc)
+
+
 def _check_reachable(uri: str, timeout_s: float = 5.0) -> None:
     """Fail fast on a server that is down (MLflow's own client retries for minutes first)."""
     try:
@@ -140,6 +156,8 @@ def configure(tracking_uri: str | None = None) -> str:
             # (an `mlflow ui` on the same file) shows up as "already exists" and is retried.
             retry_locked(lambda: MlflowClient(uri).search_experiments(max_results=1),
                          also=lambda e: "already exists" in str(e))
+            if os.environ.get("MOTORSWEEP_SQLITE_WAL", "1") != "0":
+                _use_wal(db)
     elif uri.startswith(("http://", "https://")):
         _check_reachable(uri)
     mlflow.set_tracking_uri(uri)
