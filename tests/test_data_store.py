@@ -97,6 +97,9 @@ def test_unreadable_manifest_and_header(copy_of_tiny):
     ds = open_dataset(copy_of_tiny)
     with pytest.raises(DatasetError, match="exp0002.npy cannot be read"):
         ds.load("exp0002")
+    (copy_of_tiny / "manifest.json").write_text('{"format": "motorsweep-dataset", "format_version": 1}')
+    with pytest.raises(DatasetError, match="manifest.json has no 'name'"):
+        open_dataset(copy_of_tiny)
     (copy_of_tiny / "manifest.json").write_text("{ not json")
     with pytest.raises(DatasetError, match="manifest.json cannot be read"):
         open_dataset(copy_of_tiny)

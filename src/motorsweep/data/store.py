@@ -212,6 +212,9 @@ def open_dataset(path: str | os.PathLike, verify: bool = False) -> StoredDataset
             f"{path} has format version {manifest.get('format_version')}, this motorsweep reads "
             f"{FORMAT_VERSION}; generate the dataset again with this version"
         )
+    for key in ("name", "hash", "kind", "sample_rate_hz", "channels", "splits", "experiments"):
+        if key not in manifest:
+            raise _damaged(path, f"{MANIFEST} has no {key!r}")
     for e in manifest["experiments"]:
         file = path / e["file"]
         if not file.is_file():
