@@ -9,8 +9,9 @@ Time structure, per control period Ts (4 kHz), at t_k:
   1. the controller samples i_d, i_q (in its own frame) and W, and computes the frame speed omega_s used
      now and the voltage u_k, applied during the *next* period (one-sample computation delay);
   2. the plant (plant.py) is integrated over [t_k, t_k+1] with `substeps` RK4 steps, the voltage computed
-     one period earlier and omega_s held; load and Coulomb friction are sampled at the start of each RK4
-     step and held over it (their smoothed sign is a sqrt + division, kept off the stages' critical path);
+     one period earlier and omega_s held; load and Coulomb friction are sampled at t_k and held over the
+     period as well (their smoothed sign, a sqrt + division, would otherwise sit on every RK4 step's
+     dependency chain; the speed moves < 0.5 mechanical rad/s in one period);
   3. every `per_log` periods one row of the output is written (average or sample, see simulate.py).
 
 Parameter vectors (built by simulate.py; the index constants are the contract):
@@ -111,6 +112,11 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
     c2 = plant[P_C2]
     c3 = plant[P_C3]
     kt_s = 1.5 * npp
+    inv_np = 1.0 / npp
+    kj = kt * npp * inv_j  # folded constants of the electrical-speed equation (plant.py)
+    kj_s = kt_s * npp * inv_j
+    bj = bv * inv_j
+    np_j = npp * inv_j
     # --- controller constants (the nominal motor the drive is tuned for) ---
     ts = ctrl[C_TS]
     speed_every = int(ctrl[C_SPEED_EVERY])
@@ -159,7 +165,7 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
     ir_d = 0.0
     ir_q = 0.0
     psi_m = psi_ref
-    w = 0.0
+    w_e = 0.0  # electrical rotor speed, rad/s (the plant's fifth state, np x mechanical)
     w_f = 0.0
     psi_est = psi_ref
     integ_w = 0.0
@@ -184,16 +190,16 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
         diag[:] = 0.0
         diag[D_WMAG0] = magnetic_energy(
             i_d, i_q, ir_d, ir_q, psi_m, lm, lss, lsr, sat, lu_inv, k1, k2, c2, c3)
-        diag[D_K0] = 0.5 * plant[P_J] * w * w
+        diag[D_K0] = 0.5 * plant[P_J] * (w_e * inv_np) ** 2
     p_in_prev = 0.0
     p_l_prev = 0.0
-    p_m_prev = torque * w
+    p_m_prev = torque * w_e * inv_np
     p_cu_prev = 1.5 * rs * (i_d * i_d + i_q * i_q)
 
     # trapezoid accumulators of one log interval; *_0 = value at the interval's start
     i_d0 = i_d
     i_q0 = i_q
-    w0 = w
+    w0 = w_e
     tq0 = torque
     inv_n_avg = 1.0 / (per_log * n_sub)
 
@@ -211,7 +217,7 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
         for _m in range(per_log):
             t = k * ts
             # ===== controller at t_k: sample, compute frame speed now and voltage for the next period =====
-            w_m = npp * w  # measured electrical speed (ideal encoder)
+            w_m = w_e  # measured electrical speed (ideal encoder)
             w_f += alpha_w * (w_m - w_f)
             psi_est += a_flux * (lm_c * i_d - psi_est)  # rotor-flux model (nominal tau_r)
             psi_e = psi_est if psi_est > 0.05 else 0.05
@@ -304,31 +310,34 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
                     diag[D_UPEAK] = u_abs
             ud_s = u_d_app * inv_sls
             uq_s = u_q_app * inv_sls
+            # Load and Coulomb friction are sampled at t_k and held over the period, like the voltage:
+            # their smoothed sign (a sqrt and a division) then sits once per period on the speed's
+            # dependency chain instead of once per RK4 step.
+            w_mech = w_e * inv_np
+            sgn = w_mech / math.sqrt(w_mech * w_mech + eps2)
+            t_l = load_ref * sgn
+            t_l = min(max(t_l, -t_clip), t_clip) + tc * sgn
+            tl_e = t_l * np_j
             for _s in range(n_sub):
-                # Load and Coulomb friction are sampled at the step's start and held over it (12 kHz):
-                # their smoothed sign costs a sqrt and a division, kept off the RK4 stages' critical path.
-                sgn = w / math.sqrt(w * w + eps2)
-                t_l = load_ref * sgn
-                t_l = min(max(t_l, -t_clip), t_clip) + tc * sgn
                 if with_diag:
-                    p_l_prev = (t_l + bv * w) * w
+                    w_mech = w_e * inv_np
+                    p_l_prev = (t_l + bv * w_mech) * w_mech
                 if sat:
-                    x_d, x_q, p_d, p_q, w = rk4_sat(
-                        x_d, x_q, p_d, p_q, w, h, u_d_app, u_q_app, w_s, t_l, rs, rr, inv_lss, inv_lsr,
-                        lu_inv, k1, k2, c2, c3, kt_s, npp, inv_j, bv)
+                    x_d, x_q, p_d, p_q, w_e = rk4_sat(
+                        x_d, x_q, p_d, p_q, w_e, h, u_d_app, u_q_app, w_s, tl_e, rs, rr, inv_lss, inv_lsr,
+                        lu_inv, k1, k2, c2, c3, kj_s, bj)
                     i_d, i_q, ir_d, ir_q, psi_m = sat_currents(
                         x_d, x_q, p_d, p_q, inv_lss, inv_lsr, lu_inv, k1, k2, c2, c3)
                     torque = kt_s * (x_d * i_q - x_q * i_d)
                 else:
-                    x_d, x_q, p_d, p_q, w = rk4_linear(
-                        x_d, x_q, p_d, p_q, w, h, ud_s, uq_s, w_s, t_l,
-                        g, hr, mr, a_r, b_r, kt, npp, inv_j, bv)
+                    x_d, x_q, p_d, p_q, w_e = rk4_linear(
+                        x_d, x_q, p_d, p_q, w_e, h, ud_s, uq_s, w_s, tl_e, g, hr, mr, a_r, b_r, kj, bj)
                     i_d = x_d
                     i_q = x_q
                     torque = kt * (p_d * i_q - p_q * i_d)
                 a_id += i_d
                 a_iq += i_q
-                a_w += w
+                a_w += w_e
                 a_tq += torque
                 if with_diag:
                     # power terms at the step's end; trapezoid with the previous end (error O(h^2))
@@ -337,8 +346,9 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
                         ir_q = (p_q - lm * i_q) / lr
                     p_in = 1.5 * (u_d_app * i_d + u_q_app * i_q)
                     p_cu = 1.5 * (rs * (i_d * i_d + i_q * i_q) + rr * (ir_d * ir_d + ir_q * ir_q))
-                    p_m = torque * w
-                    p_l = (t_l + bv * w) * w
+                    w_mech = w_e * inv_np
+                    p_m = torque * w_mech
+                    p_l = (t_l + bv * w_mech) * w_mech
                     diag[D_EIN] += 0.5 * h * (p_in + p_in_prev)
                     diag[D_ECU] += 0.5 * h * (p_cu + p_cu_prev)
                     diag[D_EMECH] += 0.5 * h * (p_m + p_m_prev)
@@ -370,7 +380,7 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
             row[U_Q] = a_uq * inv_p
             row[I_D] = (a_id + 0.5 * (i_d0 - i_d)) * inv_n_avg
             row[I_Q] = (a_iq + 0.5 * (i_q0 - i_q)) * inv_n_avg
-            row[OMEGA_R] = npp * (a_w + 0.5 * (w0 - w)) * inv_n_avg
+            row[OMEGA_R] = (a_w + 0.5 * (w0 - w_e)) * inv_n_avg
             row[OMEGA_S] = a_ws * inv_p
             row[TORQUE] = (a_tq + 0.5 * (tq0 - torque)) * inv_n_avg
             row[SPEED_REF] = a_sr * inv_p
@@ -381,20 +391,20 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
             row[U_Q] = u_q_last
             row[I_D] = i_d
             row[I_Q] = i_q
-            row[OMEGA_R] = npp * w
+            row[OMEGA_R] = w_e
             row[OMEGA_S] = w_s
             row[TORQUE] = torque
             row[SPEED_REF] = speed_ref
             row[LOAD_REF] = load_ref
         i_d0 = i_d
         i_q0 = i_q
-        w0 = w
+        w0 = w_e
         tq0 = torque
 
     if with_diag:
         diag[D_WMAG1] = magnetic_energy(
             i_d, i_q, ir_d, ir_q, psi_m, lm, lss, lsr, sat, lu_inv, k1, k2, c2, c3)
-        diag[D_K1] = 0.5 * plant[P_J] * w * w
+        diag[D_K1] = 0.5 * plant[P_J] * (w_e * inv_np) ** 2
 
 
 @numba.njit(cache=True, parallel=True)

@@ -11,7 +11,11 @@ Two forms of the same machine, both in the frame rotating at omega_s (rad/s), j 
       psi_s = L_sigma_s i_s + psi_m,  psi_r = L_sigma_r i_r + psi_m,  psi_m parallel to i_m = i_s + i_r,
       |i_m| = I(|psi_m|) the magnetising curve below.
 Both: torque T = 1.5 np (psi_s x i_s) = 1.5 np (Lm/Lr)(psi_rd i_q - psi_rq i_d) for linear magnetics,
-and J dW/dt = T - T_held - B W (T_held: load + Coulomb friction, held over the RK4 step; W mechanical).
+and J dW/dt = T - T_held - B W (T_held: load + Coulomb friction, held over the control period; W
+mechanical).
+The code integrates the electrical speed w_e = np W (rad/s): dw_e/dt = kj T' - tl_e - bj w_e with the
+constants folded (kj = np 1.5 np (Lm/Lr) / J for T' = psi_rd i_q - psi_rq i_d, tl_e = np T_held / J,
+bj = B / J), which shortens the torque -> speed -> current dependency chain that bounds RK4's speed.
 
 Magnetising curve (saturation): linear with Lm_unsat up to the low knee psi_1; above it the current grows
 with an extra c2 (psi - psi_1)^2, above the high knee psi_2 also c3 (psi - psi_2)^3 (iron fully saturated).
@@ -35,40 +39,38 @@ NEWTON_ITERS = 3  # from the linear-curve upper bound: error ~1e-2 -> 1e-4 -> 1e
 
 
 @numba.njit(cache=True, inline="always")
-def deriv_linear(i_d, i_q, p_d, p_q, w, ud_s, uq_s, w_s, t_held, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv):
+def deriv_linear(i_d, i_q, p_d, p_q, w_e, ud_s, uq_s, w_s, tl_e, g, hr, mr, a_r, b_r, kj, bj):
     """Derivatives of the linear model, the current equations with dpsi_r/dt substituted:
         di_d/dt = u_d/sLs - g i_d + w_s i_q + hr psi_d + mr w_e psi_q
         di_q/dt = u_q/sLs - g i_q - w_s i_d + hr psi_q - mr w_e psi_d
     g = (Rs + (Lm/Lr) Lm/tau_r)/sLs, hr = (Lm/Lr)/(tau_r sLs), mr = (Lm/Lr)/sLs, w_e = np W (rad/s);
-    ud_s, uq_s = u/sLs.
+    ud_s, uq_s = u/sLs. The terms that depend on the previous stage's speed are added last.
     """
-    w_e = npp * w
     w_sl = w_s - w_e  # slip pulsation, rad/s
-    dp_d = -a_r * p_d + b_r * i_d + w_sl * p_q
-    dp_q = -a_r * p_q + b_r * i_q - w_sl * p_d
+    dp_d = (b_r * i_d - a_r * p_d) + w_sl * p_q
+    dp_q = (b_r * i_q - a_r * p_q) - w_sl * p_d
     mw = mr * w_e
-    di_d = ud_s - g * i_d + w_s * i_q + hr * p_d + mw * p_q
-    di_q = uq_s - g * i_q - w_s * i_d + hr * p_q - mw * p_d
-    torque = kt * (p_d * i_q - p_q * i_d)
-    dw = inv_j * (torque - t_held - bv * w)
-    return di_d, di_q, dp_d, dp_q, dw
+    di_d = (ud_s - g * i_d + w_s * i_q + hr * p_d) + mw * p_q
+    di_q = (uq_s - g * i_q - w_s * i_d + hr * p_q) - mw * p_d
+    dw_e = kj * (p_d * i_q - p_q * i_d) - (tl_e + bj * w_e)
+    return di_d, di_q, dp_d, dp_q, dw_e
 
 
 @numba.njit(cache=True, inline="always")
-def rk4_linear(i_d, i_q, p_d, p_q, w, h, ud_s, uq_s, w_s, t_held, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv):
+def rk4_linear(i_d, i_q, p_d, p_q, w, h, ud_s, uq_s, w_s, tl_e, g, hr, mr, a_r, b_r, kj, bj):
     """One classical RK4 step of length h (s) of the linear model; returns the new state."""
     hh = 0.5 * h
     k1d, k1q, k1pd, k1pq, k1w = deriv_linear(
-        i_d, i_q, p_d, p_q, w, ud_s, uq_s, w_s, t_held, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv)
+        i_d, i_q, p_d, p_q, w, ud_s, uq_s, w_s, tl_e, g, hr, mr, a_r, b_r, kj, bj)
     k2d, k2q, k2pd, k2pq, k2w = deriv_linear(
         i_d + hh * k1d, i_q + hh * k1q, p_d + hh * k1pd, p_q + hh * k1pq, w + hh * k1w,
-        ud_s, uq_s, w_s, t_held, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv)
+        ud_s, uq_s, w_s, tl_e, g, hr, mr, a_r, b_r, kj, bj)
     k3d, k3q, k3pd, k3pq, k3w = deriv_linear(
         i_d + hh * k2d, i_q + hh * k2q, p_d + hh * k2pd, p_q + hh * k2pq, w + hh * k2w,
-        ud_s, uq_s, w_s, t_held, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv)
+        ud_s, uq_s, w_s, tl_e, g, hr, mr, a_r, b_r, kj, bj)
     k4d, k4q, k4pd, k4pq, k4w = deriv_linear(
         i_d + h * k3d, i_q + h * k3q, p_d + h * k3pd, p_q + h * k3pq, w + h * k3w,
-        ud_s, uq_s, w_s, t_held, g, hr, mr, a_r, b_r, kt, npp, inv_j, bv)
+        ud_s, uq_s, w_s, tl_e, g, hr, mr, a_r, b_r, kj, bj)
     h6 = h / 6.0
     return (i_d + h6 * (k1d + 2.0 * (k2d + k3d) + k4d),
             i_q + h6 * (k1q + 2.0 * (k2q + k3q) + k4q),
@@ -130,36 +132,35 @@ def sat_currents(fs_d, fs_q, fr_d, fr_q, inv_lss, inv_lsr, lu_inv, k1, k2, c2, c
 
 
 @numba.njit(cache=True, inline="always")
-def deriv_sat(fs_d, fs_q, fr_d, fr_q, w, u_d, u_q, w_s, t_held, rs, rr, inv_lss, inv_lsr,
-              lu_inv, k1, k2, c2, c3, kt_s, npp, inv_j, bv):
-    """Derivatives of the saturating model (flux state); kt_s = 1.5 np."""
+def deriv_sat(fs_d, fs_q, fr_d, fr_q, w_e, u_d, u_q, w_s, tl_e, rs, rr, inv_lss, inv_lsr,
+              lu_inv, k1, k2, c2, c3, kj_s, bj):
+    """Derivatives of the saturating model (flux state); kj_s = np 1.5 np / J (torque psi_s x i_s)."""
     is_d, is_q, ir_d, ir_q, _ = sat_currents(fs_d, fs_q, fr_d, fr_q, inv_lss, inv_lsr, lu_inv, k1, k2, c2, c3)
-    w_sl = w_s - npp * w
+    w_sl = w_s - w_e
     dfs_d = u_d - rs * is_d + w_s * fs_q
     dfs_q = u_q - rs * is_q - w_s * fs_d
     dfr_d = -rr * ir_d + w_sl * fr_q
     dfr_q = -rr * ir_q - w_sl * fr_d
-    torque = kt_s * (fs_d * is_q - fs_q * is_d)
-    dw = inv_j * (torque - t_held - bv * w)
-    return dfs_d, dfs_q, dfr_d, dfr_q, dw
+    dw_e = kj_s * (fs_d * is_q - fs_q * is_d) - (tl_e + bj * w_e)
+    return dfs_d, dfs_q, dfr_d, dfr_q, dw_e
 
 
 @numba.njit(cache=True)
-def rk4_sat(fs_d, fs_q, fr_d, fr_q, w, h, u_d, u_q, w_s, t_held, rs, rr, inv_lss, inv_lsr,
-            lu_inv, k1, k2, c2, c3, kt_s, npp, inv_j, bv):
+def rk4_sat(fs_d, fs_q, fr_d, fr_q, w, h, u_d, u_q, w_s, tl_e, rs, rr, inv_lss, inv_lsr,
+            lu_inv, k1, k2, c2, c3, kj_s, bj):
     """One classical RK4 step of length h (s) of the saturating model; returns the new state."""
     hh = 0.5 * h
-    k1a, k1b, k1c, k1e, k1w = deriv_sat(fs_d, fs_q, fr_d, fr_q, w, u_d, u_q, w_s, t_held, rs, rr,
-                                        inv_lss, inv_lsr, lu_inv, k1, k2, c2, c3, kt_s, npp, inv_j, bv)
+    k1a, k1b, k1c, k1e, k1w = deriv_sat(fs_d, fs_q, fr_d, fr_q, w, u_d, u_q, w_s, tl_e, rs, rr,
+                                        inv_lss, inv_lsr, lu_inv, k1, k2, c2, c3, kj_s, bj)
     k2a, k2b, k2c, k2e, k2w = deriv_sat(fs_d + hh * k1a, fs_q + hh * k1b, fr_d + hh * k1c, fr_q + hh * k1e,
-                                        w + hh * k1w, u_d, u_q, w_s, t_held, rs, rr,
-                                        inv_lss, inv_lsr, lu_inv, k1, k2, c2, c3, kt_s, npp, inv_j, bv)
+                                        w + hh * k1w, u_d, u_q, w_s, tl_e, rs, rr,
+                                        inv_lss, inv_lsr, lu_inv, k1, k2, c2, c3, kj_s, bj)
     k3a, k3b, k3c, k3e, k3w = deriv_sat(fs_d + hh * k2a, fs_q + hh * k2b, fr_d + hh * k2c, fr_q + hh * k2e,
-                                        w + hh * k2w, u_d, u_q, w_s, t_held, rs, rr,
-                                        inv_lss, inv_lsr, lu_inv, k1, k2, c2, c3, kt_s, npp, inv_j, bv)
+                                        w + hh * k2w, u_d, u_q, w_s, tl_e, rs, rr,
+                                        inv_lss, inv_lsr, lu_inv, k1, k2, c2, c3, kj_s, bj)
     k4a, k4b, k4c, k4e, k4w = deriv_sat(fs_d + h * k3a, fs_q + h * k3b, fr_d + h * k3c, fr_q + h * k3e,
-                                        w + h * k3w, u_d, u_q, w_s, t_held, rs, rr,
-                                        inv_lss, inv_lsr, lu_inv, k1, k2, c2, c3, kt_s, npp, inv_j, bv)
+                                        w + h * k3w, u_d, u_q, w_s, tl_e, rs, rr,
+                                        inv_lss, inv_lsr, lu_inv, k1, k2, c2, c3, kj_s, bj)
     h6 = h / 6.0
     return (fs_d + h6 * (k1a + 2.0 * (k2a + k3a) + k4a),
             fs_q + h6 * (k1b + 2.0 * (k2b + k3b) + k4b),

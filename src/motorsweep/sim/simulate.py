@@ -40,7 +40,7 @@ from .params import MotorParams, SimConfig, validate, validate_motor
 from .profiles import draw_profiles, pack_knots
 
 # Bump whenever the simulator's numbers change (datasets hash it).
-SIM_VERSION = "1.1.0"
+SIM_VERSION = "1.2.0"
 
 
 def plant_vector(m: MotorParams) -> np.ndarray:
