@@ -86,7 +86,7 @@ def test_second_call_is_instant_and_does_not_simulate(tiny, data_home, monkeypat
 
     monkeypatch.setattr(sim, "simulate", boom)
     t0 = time.perf_counter()
-    again = ensure_dataset(load_dataset_config("tiny"), root=data_home, progress=False)
+    again = ensure_dataset("tiny", root=data_home, progress=False)  # a name works as well as a config
     assert time.perf_counter() - t0 < 1.0
     assert again.path == tiny.path and again.manifest == tiny.manifest
 

@@ -369,7 +369,7 @@ def _generation_lock(final_path: Path):
 
 
 def ensure_dataset(
-    dataset_cfg: Mapping | DictConfig | SimDatasetConfig,
+    dataset_cfg: Mapping | DictConfig | SimDatasetConfig | str,
     root: str | Path | None = None,
     progress: bool = True,
     *,
@@ -378,11 +378,13 @@ def ensure_dataset(
 ) -> StoredDataset:
     """The dataset for `dataset_cfg`, generated under `<root>/data/` if it does not exist yet.
 
-    root: the output root (default motorsweep.paths.home()). verify: also check every file's sha256.
-    force: delete an existing (e.g. damaged) copy and generate it again. A damaged existing copy
-    without force raises DatasetError naming it and saying what to do.
+    dataset_cfg: a mapping (e.g. the Hydra `dataset` node), a SimDatasetConfig, or the name of a
+    conf/dataset/ config. root: the output root (default motorsweep.paths.home()).
+    verify: also check every file's sha256. force: delete an existing (e.g. damaged) copy and
+    generate it again. A damaged existing copy without force raises DatasetError naming it and
+    saying what to do.
     """
-    cfg = dataset_config(dataset_cfg)
+    cfg = load_dataset_config(dataset_cfg) if isinstance(dataset_cfg, str) else dataset_config(dataset_cfg)
     final = dataset_path(cfg, root)
     if final.is_dir() and not force:
         return open_dataset(final, verify=verify)

@@ -36,6 +36,8 @@ def plot_experiment(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if not seconds > 0:
+        raise ValueError(f"seconds={seconds}: the plot needs a positive duration")
     exp_id = exp_id or default_experiment(ds)
     norm = normaliser or Normaliser.from_dataset(ds, "train")
     n = min(int(round(seconds * ds.sample_rate_hz)), ds.experiment(exp_id)["n_samples"])
