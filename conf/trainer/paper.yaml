@@ -12,4 +12,4 @@ windows_per_epoch: 2000000
 val_windows: 200000
 device: auto
 amp: true
-num_workers: 4
+num_workers: 0

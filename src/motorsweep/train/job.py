@@ -152,7 +152,7 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
                 return {"status": "failed", "run_id": run.run_id, "metrics": {}, "reason": str(err)}
             run.log_metrics({"best_epoch": float(result.best_epoch), "best/val/loss": result.best_val_loss,
                              "epochs_run": float(result.epochs_run)})
-            run.set_tag("motorsweep.stopped", result.stopped)
+            run.set_tags({"motorsweep.stopped": result.stopped})
 
         with tempfile.TemporaryDirectory() as tmp:
             spec = {"model": cfg["model"], "window": cfg["window"], "in_channels": len(INPUTS),

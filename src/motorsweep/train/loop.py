@@ -14,7 +14,7 @@ from contextlib import nullcontext
 from dataclasses import dataclass, field
 
 import torch
-from torch.utils.data import DataLoader, Dataset, RandomSampler, Subset
+from torch.utils.data import DataLoader, Dataset
 
 from motorsweep.config import TrainerConfig
 from motorsweep.progress import Progress
@@ -52,9 +52,22 @@ def _autocast(device: torch.device, enabled: bool):
     return nullcontext()
 
 
-def _loader(ds: Dataset, batch_size: int, num_workers: int, sampler=None, device=None) -> DataLoader:
-    return DataLoader(ds, batch_size=batch_size, sampler=sampler, shuffle=False, num_workers=num_workers,
-                      pin_memory=bool(device is not None and device.type == "cuda"), drop_last=False)
+def batches(ds: Dataset, indices: torch.Tensor, batch_size: int, num_workers: int = 0):
+    """(x, y) batches of the windows `indices`, in that order.
+
+    A WindowDataset gathers a whole batch in one indexing op (`ds.batch`); any other Dataset of (x, y)
+    items goes through a DataLoader.
+    """
+    if hasattr(ds, "batch"):
+        for k in range(0, len(indices), batch_size):
+            yield ds.batch(indices[k:k + batch_size])
+    else:
+        yield from DataLoader(torch.utils.data.Subset(ds, indices.tolist()), batch_size=batch_size,
+                              num_workers=num_workers)
+
+
+def n_batches(n: int, batch_size: int) -> int:
+    return -(-n // batch_size)
 
 
 def make_optimizer(model: torch.nn.Module, cfg: TrainerConfig) -> torch.optim.Optimizer:
@@ -77,8 +90,8 @@ def make_schedule(opt: torch.optim.Optimizer, cfg: TrainerConfig):
 
 
 @torch.no_grad()
-def mean_loss(model, loss_fn, loader: DataLoader, device, amp: bool) -> float:
-    """Sample-weighted mean of the loss over a loader."""
+def mean_loss(model, loss_fn, loader, device, amp: bool) -> float:
+    """Sample-weighted mean of the loss over an iterable of (x, y) batches."""
     model.eval()
     total, n = 0.0, 0
     for x, y in loader:
@@ -101,12 +114,10 @@ def fit(model: torch.nn.Module, loss_fn: Callable, train_ds: Dataset, val_ds: Da
     """
     gen = torch.Generator().manual_seed(seed)
     n_train = len(train_ds) if cfg.windows_per_epoch is None else min(cfg.windows_per_epoch, len(train_ds))
-    sampler = RandomSampler(train_ds, replacement=False, num_samples=n_train, generator=gen)
-    train_loader = _loader(train_ds, cfg.batch_size, cfg.num_workers, sampler, device)
+    val_idx = torch.arange(len(val_ds))
     if cfg.val_windows is not None and cfg.val_windows < len(val_ds):
-        pick = torch.randperm(len(val_ds), generator=torch.Generator().manual_seed(seed + 1))[: cfg.val_windows]
-        val_ds = Subset(val_ds, sorted(pick.tolist()))
-    val_loader = _loader(val_ds, max(cfg.batch_size, 1024), cfg.num_workers, None, device)
+        pick = torch.randperm(len(val_ds), generator=torch.Generator().manual_seed(seed + 1))
+        val_idx = pick[: cfg.val_windows].sort().values
 
     model.to(device)
     opt = make_optimizer(model, cfg)
@@ -114,14 +125,15 @@ def fit(model: torch.nn.Module, loss_fn: Callable, train_ds: Dataset, val_ds: Da
     best_state, best_epoch, best_val = copy.deepcopy(model.state_dict()), 0, math.inf
     history: list[dict] = []
     step, bad_epochs, stopped = 0, 0, "epochs"
-    n_batches = len(train_loader)
 
     for epoch in range(1, cfg.epochs + 1):
         model.train()
         t0 = time.perf_counter()
         total, seen = 0.0, 0
-        with Progress(n_batches, f"epoch {epoch}/{cfg.epochs}", enabled=cfg.progress) as bar:
-            for x, y in train_loader:
+        order = torch.randperm(len(train_ds), generator=gen)[:n_train]  # a fresh subset every epoch
+        with Progress(n_batches(n_train, cfg.batch_size), f"epoch {epoch}/{cfg.epochs}",
+                      enabled=cfg.progress) as bar:
+            for x, y in batches(train_ds, order, cfg.batch_size):
                 x, y = x.to(device, non_blocking=True), y.to(device, non_blocking=True)
                 with _autocast(device, cfg.amp):
                     loss = loss_fn(model(x).float(), y)
@@ -139,7 +151,7 @@ def fit(model: torch.nn.Module, loss_fn: Callable, train_ds: Dataset, val_ds: Da
                 seen += len(x)
                 bar.update(1, extra=f"loss {total / seen:.4g}")
         train_time = time.perf_counter() - t0
-        val_loss = mean_loss(model, loss_fn, val_loader, device, cfg.amp)
+        val_loss = mean_loss(model, loss_fn, batches(val_ds, val_idx, max(cfg.batch_size, 1024)), device, cfg.amp)
         if not math.isfinite(val_loss):
             raise NonFiniteLoss(f"validation loss is {val_loss} at epoch {epoch}")
         lr = opt.param_groups[0]["lr"]

@@ -1,0 +1,51 @@
+"""Shared fixtures: one tiny dataset per test session, a fresh MLflow store per test."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def home(tmp_path_factory) -> Path:
+    """An output root with the tiny dataset already generated (shared by the runner tests)."""
+    root = tmp_path_factory.mktemp("motorsweep_home")
+    old = os.environ.get("MOTORSWEEP_HOME")
+    os.environ["MOTORSWEEP_HOME"] = str(root)
+    from hydra import compose, initialize_config_dir
+
+    from motorsweep import config, paths
+    from motorsweep.data import ensure_dataset
+
+    config.register()
+    with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=["dataset=tiny"])
+    ensure_dataset(config.resolved(cfg)["dataset"], progress=False)
+    yield root
+    if old is None:
+        os.environ.pop("MOTORSWEEP_HOME", None)
+    else:
+        os.environ["MOTORSWEEP_HOME"] = old
+
+
+@pytest.fixture
+def store(tmp_path) -> str:
+    """A fresh SQLite MLflow tracking URI for one test."""
+    return f"sqlite:///{tmp_path / 'mlflow.db'}"
+
+
+def run_cli(args: list[str], home: Path, timeout: float = 300, check: bool = True) -> subprocess.CompletedProcess:
+    """Run `python -m motorsweep ARGS` in a real subprocess with MOTORSWEEP_HOME=home."""
+    env = dict(os.environ, MOTORSWEEP_HOME=str(home), PYTHONUNBUFFERED="1")
+    proc = subprocess.run([sys.executable, "-m", "motorsweep", *args], cwd=REPO, env=env, capture_output=True,
+                          text=True, timeout=timeout)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"motorsweep {' '.join(args)} exited {proc.returncode}\n--- stdout\n{proc.stdout}"
+                             f"\n--- stderr\n{proc.stderr[-6000:]}")
+    return proc

@@ -1,0 +1,200 @@
+"""The runner end to end: real Hydra (compose and multirun), real MLflow stores, tiny real training."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from mlflow.tracking import MlflowClient
+
+from conftest import REPO, run_cli
+from motorsweep import config, paths
+from motorsweep.models import MODELS, build_model, family, min_window
+
+FAST = ["dataset=tiny", "trainer=smoke", "eval.max_experiments=1", "eval.step=4"]
+
+
+def compose_run(overrides: list[str]) -> dict:
+    config.register()
+    with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
+        return config.resolved(compose("config", overrides=overrides))
+
+
+def child_runs(uri: str, experiment: str = "motorsweep") -> list:
+    client = MlflowClient(uri)
+    exp = client.get_experiment_by_name(experiment)
+    runs = client.search_runs([exp.experiment_id], max_results=1000)
+    return [r for r in runs if r.data.tags.get("motorsweep.kind") != "parent"]
+
+
+def statuses(runs) -> dict:
+    out: dict[str, list[str]] = {}
+    for r in runs:
+        out.setdefault(r.info.run_name, []).append(r.info.status)
+    return out
+
+
+def test_every_model_config_composes_and_builds():
+    for key in MODELS:
+        cfg = compose_run([f"model={key}"])
+        assert cfg["model"]["name"] == key
+        w = max(cfg["window"], min_window(cfg["model"]))
+        build_model(cfg["model"], w, 3, 1)
+
+
+@pytest.mark.parametrize("model,window", [("ffnn_shallow", 20), ("rnn_shallow", 30), ("lstm_shallow", 30),
+                                          ("cnn_shallow", 60), ("encdec_diag_birnn_skip", 40)])
+def test_one_short_training_run_per_family(home, store, model, window):
+    from motorsweep.train.job import load_run_model, run_job
+
+    cfg = compose_run([f"model={model}", f"window={window}", f"mlflow.tracking_uri={store}", *FAST,
+                       "eval.step=1", "eval.sc_stride=50"])
+    out = run_job(cfg)
+    assert out["status"] == "finished", out
+    run = MlflowClient(store).get_run(out["run_id"])
+    assert run.info.status == "FINISHED"
+    tags = run.data.tags
+    assert tags["motorsweep.family"] == family(model) and tags["motorsweep.window"] == str(window)
+    assert len(tags["motorsweep.config_hash"]) == 16
+    for split in ("val", "test"):
+        for metric in ("mae", "rmse", "smape", "r2"):
+            assert f"{split}/i_d/{metric}" in run.data.metrics
+    assert 0 <= run.data.metrics["test/i_d/smape"] <= 100
+    history = MlflowClient(store).get_metric_history(out["run_id"], "val/loss")
+    assert [m.step for m in history] == list(range(1, len(history) + 1))
+    artifacts = {a.path for a in MlflowClient(store).list_artifacts(out["run_id"], "eval")}
+    assert "eval/prediction_test.png" in artifacts and "eval/sc_smape_test.npz" in artifacts
+    # the logged weights reproduce the model
+    model_back, normaliser, spec = load_run_model(out["run_id"])
+    assert spec["window"] == window and sum(p.numel() for p in model_back.parameters()) == \
+        int(run.data.metrics["n_params"])
+
+
+def test_same_config_and_seed_give_same_numbers(home, store, tmp_path):
+    from motorsweep.train.job import run_job
+
+    base = ["model=ffnn_shallow", "window=20", *FAST]
+    a = run_job(compose_run([*base, f"mlflow.tracking_uri={store}"]))
+    b = run_job(compose_run([*base, f"mlflow.tracking_uri=sqlite:///{tmp_path / 'other.db'}"]))
+    assert a["metrics"] == b["metrics"]
+    again = run_job(compose_run([*base, f"mlflow.tracking_uri={store}"]))
+    assert again["status"] == "skipped" and again["run_id"] == a["run_id"]
+
+
+def _sweep_args(store: str) -> list[str]:
+    return ["-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "model=ffnn_shallow,rnn_shallow",
+            "window=20,30", f"mlflow.tracking_uri={store}", *FAST]
+
+
+@pytest.mark.parametrize("attempt", [0, 1])
+def test_joblib_multirun_logs_four_children_under_one_parent_then_skips(home, tmp_path, attempt):
+    store = f"sqlite:///{tmp_path / 'fresh.db'}"  # fresh file each time: the table-creation race
+    run_cli(_sweep_args(store), home)
+    client = MlflowClient(store)
+    exp = client.get_experiment_by_name("motorsweep")
+    runs = client.search_runs([exp.experiment_id])
+    parents = [r for r in runs if r.data.tags.get("motorsweep.kind") == "parent"]
+    children = [r for r in runs if r.data.tags.get("motorsweep.kind") != "parent"]
+    assert len(parents) == 1 and len(children) == 4
+    assert all(r.info.status == "FINISHED" for r in children)
+    assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parents[0].info.run_id}
+    assert len({r.data.tags["motorsweep.config_hash"] for r in children}) == 4
+    if attempt == 0:
+        again = run_cli(_sweep_args(store), home)
+        assert (again.stdout + again.stderr).count("skip ") == 4
+        assert len(child_runs(store)) == 4
+
+
+def test_killed_sweep_restarts_and_finishes_each_config_once(home, store):
+    args = ["-m", "model=ffnn_shallow", "window=20,30,40", f"mlflow.tracking_uri={store}", *FAST,
+            "trainer.epochs=25", "trainer.patience=100"]
+    env = dict(os.environ, MOTORSWEEP_HOME=str(home))
+    proc = subprocess.Popen([sys.executable, "-m", "motorsweep", *args], cwd=REPO, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 240
+    try:
+        while time.time() < deadline:
+            time.sleep(0.5)
+            try:
+                s = [r.info.status for r in child_runs(store)]
+            except Exception:  # store or experiment not created yet
+                continue
+            if s.count("FINISHED") >= 1 and "RUNNING" in s:
+                break
+            assert proc.poll() is None, "the sweep ended before it could be interrupted"
+        else:
+            pytest.fail("no run was seen running in time")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    run_cli(args, home)
+    by_name = statuses(child_runs(store))
+    assert set(by_name) == {"ffnn_shallow-w20-i_d-s0", "ffnn_shallow-w30-i_d-s0", "ffnn_shallow-w40-i_d-s0"}
+    for name, st in by_name.items():
+        assert st.count("FINISHED") == 1, (name, st)
+        assert set(st) <= {"FINISHED", "FAILED"}
+    assert sum(st.count("FAILED") for st in by_name.values()) == 1  # the killed one, marked on restart
+
+
+def test_nan_loss_fails_that_run_and_the_sweep_goes_on(home, store):
+    run_cli(["-m", "model=ffnn_shallow", "window=20", "debug.nan_at_step=3,null",
+             f"mlflow.tracking_uri={store}", *FAST], home)
+    runs = child_runs(store)
+    assert sorted(r.info.status for r in runs) == ["FAILED", "FINISHED"]
+    failed = next(r for r in runs if r.info.status == "FAILED")
+    assert "non-finite loss" in failed.data.tags["motorsweep.failure"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_logs_to_a_real_mlflow_server(home, tmp_path):
+    port = _free_port()
+    server = subprocess.Popen(
+        [str(Path(sys.executable).parent / "mlflow"), "server", "--host", "127.0.0.1", "--port", str(port),
+         "--backend-store-uri", f"sqlite:///{tmp_path / 'server.db'}",
+         "--artifacts-destination", str(tmp_path / "server_artifacts"), "--workers", "1"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    uri = f"http://127.0.0.1:{port}"
+    try:
+        for _ in range(120):
+            try:
+                urllib.request.urlopen(f"{uri}/health", timeout=1)
+                break
+            except OSError:
+                time.sleep(0.5)
+        else:
+            pytest.fail("mlflow server did not start")
+        run_cli(["model=ffnn_shallow", "window=20", f"mlflow.tracking_uri={uri}", *FAST], home)
+        runs = child_runs(uri)
+        assert len(runs) == 1 and runs[0].info.status == "FINISHED"
+        assert "test/i_d/mae" in runs[0].data.metrics
+        assert {a.path for a in MlflowClient(uri).list_artifacts(runs[0].info.run_id, "model")} >= \
+            {"model/state_dict.pt", "model/spec.json"}
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)
+        server.wait(timeout=30)
+
+
+@pytest.mark.parametrize("override,message", [
+    ("model=nope", "encdec_diag_birnn_skip"),        # Hydra lists the available models
+    ("window=abc", "window"),
+    ("trainer.lrr=0.1", "lrr"),
+    ("target=speed", "target='speed'"),
+    ("model.hiden_size=3", "hiden_size"),
+])
+def test_bad_overrides_give_clear_errors(home, store, override, message):
+    proc = run_cli([override, f"mlflow.tracking_uri={store}", *FAST], home, check=False)
+    assert proc.returncode != 0
+    assert message in proc.stderr + proc.stdout
