@@ -4,9 +4,10 @@
   plot       draw the paper's Figure 1 (first 40 s of an experiment, normalised); print the PNG path
   info       experiments and hours per split, per-channel min/max/mean with units
 
-Overrides: dataset.n_experiments=4, dataset.split.test=0.3, +dataset.sim.motor.J=0.09 (simulator keys
-need the +: the sim: node is empty by default), experiment=exp0003, seconds=20, verify=true (check
-every sha256), force=true (remake), path=/a/dataset/folder (plot/info on a folder).
+Overrides: dataset.n_experiments=4; the paper's 70/30 split: dataset.split.val=0.3 dataset.split.test=0;
++dataset.sim.motor.J=0.09 (simulator keys need the +: the sim: node is empty by default);
+experiment=exp0003, seconds=20 (plot); verify=true (check every sha256); force=true (remake);
+path=/a/dataset/folder (plot/info on a folder instead of dataset=NAME).
 The root is the current directory or $MOTORSWEEP_HOME.
 """
 
@@ -51,11 +52,13 @@ def _fail(msg: str, code: int = 1):
 
 def main() -> None:
     argv = sys.argv[1:]
-    if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
-        if argv and argv[0] not in ("-h", "--help"):
-            print(f"error: unknown command {argv[0]!r}; use one of {', '.join(COMMANDS)}", file=sys.stderr)
-        print(__doc__.strip(), file=sys.stderr)
-        sys.exit(0 if argv and argv[0] in ("-h", "--help") else 2)
+    if argv and argv[0] in ("-h", "--help"):
+        print(__doc__.strip())
+        return
+    if not argv or argv[0] not in COMMANDS:
+        what = f"unknown command {argv[0]!r}" if argv else "no command"
+        print(f"error: {what}; use one of {', '.join(COMMANDS)}\n\n{__doc__.strip()}", file=sys.stderr)
+        sys.exit(2)
     command = argv[0]
     # An unknown dataset name: one line here rather than Hydra's multi-line composition error.
     for a in argv[1:]:
