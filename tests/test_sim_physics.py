@@ -70,6 +70,27 @@ def _hard_profile():
     return step_knots(speed, load)
 
 
+def test_steady_state_matches_the_rotor_flux_oriented_equivalent_circuit():
+    """Independent of the simulator's formulas: in steady state with the frame on the rotor flux,
+    u_d = Rs i_d - w_s sigma Ls i_q, u_q = Rs i_q + w_s Ls i_d, slip = i_q / (tau_r i_d),
+    T = 1.5 np (Lm^2 / Lr) i_d i_q."""
+    m = CFG.motor
+    sls = m.Ls - m.Lm**2 / m.Lr
+    tau_r = m.Lr / m.Rr
+    knots = [step_knots([(0, 0), (0.5, w), (100, w)], [(0, 0), (1.0, 0), (1.001, tl), (100, tl)])
+             for w, tl in STEADY_CASES]
+    out, _ = run_chunk(CFG, list(range(len(knots))), 3.0, knots=knots)
+    for x in out:
+        v = x[-125:].astype(np.float64).mean(axis=0)
+        u_d, u_q, i_d, i_q, w_r, w_s, torque = (v[C[k]] for k in
+                                                 ("u_d", "u_q", "i_d", "i_q", "omega_r", "omega_s", "torque"))
+        u_abs = math.hypot(u_d, u_q)
+        assert abs(u_d - (m.Rs * i_d - w_s * sls * i_q)) < 5e-4 * u_abs
+        assert abs(u_q - (m.Rs * i_q + w_s * m.Ls * i_d)) < 5e-4 * u_abs
+        assert w_s - w_r == pytest.approx(i_q / (tau_r * i_d), rel=5e-4)
+        assert torque == pytest.approx(1.5 * m.pole_pairs * m.Lm**2 / m.Lr * i_d * i_q, rel=5e-4)
+
+
 def test_saturated_motor_magnetises_like_the_linear_one_at_rated_flux_only():
     """Same drive, same references: equal i_d at rated flux (the curve passes the rated point), a
     different operating point in field weakening (there the saturated motor's Lm is larger)."""
