@@ -329,6 +329,17 @@ def test_sweep_callback_creates_parent_before_jobs_and_closes_it(tmp_path):
     assert PARENT_ENV not in os.environ and parent_run_id(sweep_dir) == parent  # the file still says it
     assert parent_run_id(tmp_path / "elsewhere") is None and parent_run_id(None) is None
 
+    # The same sweep run again into its folder (to finish it) reopens that parent.
+    again = SweepCallback(tracking_uri=store, experiment="swept")
+    again.on_multirun_start(sweep_config(sweep_dir))
+    assert again.run_id == parent and client.get_run(parent).info.status == "RUNNING"
+    with RunLogger(exp_id, "w10", {}, parent_run_id(sweep_dir)):
+        pass
+    again.on_multirun_end(sweep_config(sweep_dir))
+    run = client.get_run(parent)
+    assert run.info.status == "FINISHED" and run.data.tags["motorsweep.attempts"] == "2"
+    assert run.data.tags["motorsweep.children.finished"] == "2"
+
 
 def test_sweep_callback_stops_the_sweep_when_the_store_is_unreachable(tmp_path, capsys):
     callback = SweepCallback(tracking_uri="http://127.0.0.1:1", experiment="swept")

@@ -4,6 +4,9 @@ Jobs find the parent through `parent_run_id(sweep_dir)`: the environment variabl
 the launching process (inherited by local launchers' workers), else the file it writes in the sweep
 folder (seen by jobs on other machines that share it, e.g. SLURM).
 
+Running a sweep again into the same `hydra.sweep.dir` (to finish an interrupted one) reopens the parent
+named in that folder, so every attempt's children sit under one parent; `motorsweep.attempts` counts.
+
 Parent status: FINISHED when Hydra reaches `on_multirun_end`, whatever the children did (each child
 carries its own status; the parent gets `motorsweep.children.<status>` counts). FAILED when the
 launching process exits before that (a job raised, Ctrl-C): an atexit hook. A sweep killed outright
@@ -37,6 +40,7 @@ from motorsweep.tracking.store import (
 
 PARENT_ENV = "MOTORSWEEP_PARENT_RUN_ID"
 PARENT_FILE = "mlflow_parent_run_id"
+ATTEMPTS_TAG = "motorsweep.attempts"
 
 
 def parent_run_id(sweep_dir: str | Path | None = None) -> str | None:
@@ -67,6 +71,7 @@ class SweepCallback(Callback):
         self.experiment = experiment
         self.sweep_name = sweep_name
         self.run_id: str | None = None
+        self._uri: str | None = None
         self._pid = os.getpid()
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
@@ -86,9 +91,9 @@ class SweepCallback(Callback):
 
     def _open(self, config: DictConfig) -> None:
         sweep_dir = Path(str(config.hydra.sweep.dir)).resolve()
-        configure(self.tracking_uri)
+        self._uri = configure(self.tracking_uri)
         experiment_id = ensure_experiment(self.experiment)
-        client = MlflowClient()
+        client = MlflowClient(self._uri)
         # A sweep killed outright on this host left its parent RUNNING; close it now.
         mark_stale(_search(client, [experiment_id], f"tags.`{KIND_TAG}` = 'parent' and "
                                                     "attributes.status = 'RUNNING'"), stale_after_s=None)
@@ -96,14 +101,37 @@ class SweepCallback(Callback):
         name = self.sweep_name or f"{sweep_dir.parent.name}/{sweep_dir.name}"
         tags = {**default_tags(), KIND_TAG: "parent", SWEEP_TAG: name, "motorsweep.sweep_dir": str(sweep_dir),
                 "motorsweep.overrides": _truncate(overrides, 8000)}
-        run = retry_locked(client.create_run, experiment_id, tags=tags, run_name=f"sweep {name}")
-        self.run_id = run.info.run_id
-        retry_locked(client.log_batch, self.run_id, params=[Param("overrides", _truncate(overrides, 6000))])
+        earlier = self._earlier_parent(client, sweep_dir, experiment_id)
+        if earlier is None:
+            run = retry_locked(client.create_run, experiment_id, tags={**tags, ATTEMPTS_TAG: "1"},
+                               run_name=f"sweep {name}")
+            self.run_id = run.info.run_id
+            overrides_param = Param("overrides", _truncate(overrides, 6000))
+            retry_locked(client.log_batch, self.run_id, params=[overrides_param])
+        else:  # params are write-once, so a rerun's overrides only update the tag
+            self.run_id = earlier.info.run_id
+            attempts = int(earlier.data.tags.get(ATTEMPTS_TAG, "1")) + 1
+            if FAILURE_TAG in earlier.data.tags:
+                retry_locked(client.delete_tag, self.run_id, FAILURE_TAG)
+            retry_locked(client.log_batch, self.run_id,
+                         tags=[RunTag(k, v) for k, v in {**tags, ATTEMPTS_TAG: str(attempts)}.items()])
+            retry_locked(client.update_run, self.run_id, status="RUNNING")
         sweep_dir.mkdir(parents=True, exist_ok=True)
         (sweep_dir / PARENT_FILE).write_text(self.run_id + "\n")
         os.environ[PARENT_ENV] = self.run_id
         self._pid = os.getpid()
         atexit.register(self._close_at_exit)
+
+    @staticmethod
+    def _earlier_parent(client: MlflowClient, sweep_dir: Path, experiment_id: str):
+        """The parent run an earlier attempt recorded in this sweep folder, if it is still in the store."""
+        try:
+            run_id = (sweep_dir / PARENT_FILE).read_text().strip()
+            run = client.get_run(run_id)
+        except Exception:  # no file, or a run this store does not have (another store, deleted)
+            return None
+        ours = run.info.experiment_id == experiment_id and run.info.lifecycle_stage == "active"
+        return run if ours and run.data.tags.get(KIND_TAG) == "parent" else None
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         self._close("FINISHED")
@@ -123,11 +151,12 @@ class SweepCallback(Callback):
         atexit.unregister(self._close_at_exit)
         if os.environ.get(PARENT_ENV) == run_id:
             del os.environ[PARENT_ENV]
-        client = MlflowClient()
+        client = MlflowClient(self._uri)  # a job may have pointed MLflow elsewhere meanwhile
         experiment_id = client.get_run(run_id).info.experiment_id
         children = _search(client, [experiment_id], f"tags.`{PARENT_TAG}` = '{run_id}'")
         counts = Counter(r.info.status.lower() for r in children)
-        tags = [RunTag(f"motorsweep.children.{s}", str(n)) for s, n in counts.items()]
+        statuses = {"finished", "failed", "killed", "running", *counts}  # zeros too: a rerun overwrites
+        tags = [RunTag(f"motorsweep.children.{s}", str(counts[s])) for s in sorted(statuses)]
         if reason:
             tags.append(RunTag(FAILURE_TAG, reason))
         retry_locked(client.log_batch, run_id, tags=tags)
