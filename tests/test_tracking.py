@@ -18,7 +18,7 @@ import pytest
 from mlflow import MlflowClient
 from omegaconf import OmegaConf
 
-from motorsweep import tracking
+from motorsweep import paths, tracking
 from motorsweep.tracking import (
     FAILURE_TAG,
     PARENT_ENV,
@@ -70,13 +70,14 @@ def python(code: str, **kwargs) -> subprocess.Popen:
 # -- store and experiment
 
 
-def test_configure_creates_store_and_experiment_artifacts_beside_it(tmp_path):
+def test_default_store_is_sqlite_under_the_root_with_artifacts_beside_it(tmp_path, monkeypatch):
+    monkeypatch.setenv("MOTORSWEEP_HOME", str(tmp_path / "store"))
     db = tmp_path / "store" / "mlflow.db"
-    assert configure(f"sqlite:///{db}") == f"sqlite:///{db}" and db.exists()
+    assert configure() == paths.default_tracking_uri() == f"sqlite:///{db}" and db.exists()
     exp_id = ensure_experiment("motors")
     assert ensure_experiment("motors") == exp_id  # create-if-missing, then found
     location = MlflowClient().get_experiment(exp_id).artifact_location
-    assert location == (tmp_path / "store" / "mlartifacts" / "motors").as_uri()
+    assert location == (paths.artifacts_dir() / "motors").as_uri()
     with sqlite3.connect(db) as con:  # write-ahead log: cheap commits, readers never block writers
         assert con.execute("PRAGMA journal_mode").fetchone() == ("wal",)
 

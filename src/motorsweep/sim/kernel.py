@@ -6,8 +6,9 @@ does not depend on the thread that runs it, so results are bit-identical for any
 fastmath stays off for the same reason. Works unchanged under NUMBA_DISABLE_JIT=1 (prange is range).
 
 Time structure, per control period Ts (4 kHz), at t_k:
-  1. the controller samples i_d, i_q (in its own frame) and W, and computes the frame speed omega_s used
-     now and the voltage u_k, applied during the *next* period (one-sample computation delay);
+  1. the drive (controller.py) samples i_d, i_q (in its own frame) and the speed, and computes the frame
+     speed omega_s used from now on and the voltage u_k, applied during the *next* period (one-sample
+     computation delay);
   2. the plant (plant.py) is integrated over [t_k, t_k+1] with `substeps` RK4 steps, the voltage computed
      one period earlier and omega_s held; load and Coulomb friction are sampled at t_k and held over the
      period as well (their smoothed sign, a sqrt + division, would otherwise sit on every RK4 step's
@@ -16,7 +17,8 @@ Time structure, per control period Ts (4 kHz), at t_k:
 
 Parameter vectors (built by simulate.py; the index constants are the contract):
     plant (n, N_PLANT): per experiment, the motor that is simulated (layout in plant.py).
-    ctrl  (N_CTRL,):    controller constants, derived from the nominal motor the drive is tuned for.
+    ctrl  (N_CTRL,):    the drive's gains and limits, from the nominal motor (layout in controller.py).
+    run   (N_RUN,):     load smoothing and clipping, RK4 steps per period, logging (below).
 """
 
 from __future__ import annotations
@@ -24,7 +26,9 @@ from __future__ import annotations
 import math
 
 import numba
+import numpy as np
 
+from .controller import C_PSI_REF, C_TS, N_STATE, control_step, init_state
 from .plant import (
     P_BV,
     P_C2,
@@ -48,11 +52,9 @@ from .plant import (
     sat_currents,
 )
 
-# controller vector layout
-(C_TS, C_SPEED_EVERY, C_KP_W, C_KI_W, C_ALPHA_W, C_KP_I, C_KI_I, C_PSI_REF, C_PSI_MIN, C_KFORCE,
- C_UMAX, C_IMAX, C_U_FW, C_FW_GAIN, C_W_BASE, C_LM, C_LR, C_A_FLUX, C_SIGLS, C_KT, C_INV_TAUR,
- C_LOAD_EPS, C_LOAD_CLIP, C_SUBSTEPS, C_PER_LOG, C_LOG_AVG, C_ID_NEG, C_SLIP_MAX) = range(28)
-N_CTRL = 28
+# run vector layout (load, integration and logging settings)
+R_LOAD_EPS, R_LOAD_CLIP, R_SUBSTEPS, R_PER_LOG, R_LOG_AVG = range(5)
+N_RUN = 5
 
 # channel columns of the output (motorsweep.signals.CHANNELS order)
 U_D, U_Q, I_D, I_Q, OMEGA_R, OMEGA_S, TORQUE, SPEED_REF, LOAD_REF = range(9)
@@ -80,7 +82,7 @@ def _knot_value(tk, vk, ptr, t):
 
 
 @numba.njit(cache=True)
-def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
+def simulate_one(plant, ctrl, run, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
     """One experiment: fill `out` (n_log, N_CH) float32 and, if with_diag, `diag` (N_DIAG,) float64."""
     # --- plant constants (the simulated motor) ---
     rs = plant[P_RS]
@@ -117,36 +119,15 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
     kj_s = kt_s * npp * inv_j
     bj = bv * inv_j
     np_j = npp * inv_j
-    # --- controller constants (the nominal motor the drive is tuned for) ---
+    # --- drive and run constants ---
     ts = ctrl[C_TS]
-    speed_every = int(ctrl[C_SPEED_EVERY])
-    kp_w = ctrl[C_KP_W]
-    ki_w_ts = ctrl[C_KI_W] * ts * speed_every
-    alpha_w = ctrl[C_ALPHA_W]
-    kp_i = ctrl[C_KP_I]
-    ki_i_ts = ctrl[C_KI_I] * ts
     psi_ref = ctrl[C_PSI_REF]
-    psi_min = ctrl[C_PSI_MIN]
-    kforce = ctrl[C_KFORCE]
-    id_neg_max = ctrl[C_ID_NEG]
-    slip_max = ctrl[C_SLIP_MAX]
-    umax = ctrl[C_UMAX]
-    imax = ctrl[C_IMAX]
-    u_fw = ctrl[C_U_FW]
-    fw_gain_ts = ctrl[C_FW_GAIN] * ts
-    w_base = ctrl[C_W_BASE]
-    lm_c = ctrl[C_LM]
-    kr_c = lm_c / ctrl[C_LR]
-    a_flux = ctrl[C_A_FLUX]
-    sls_c = ctrl[C_SIGLS]
-    kt_c = ctrl[C_KT]
-    inv_taur_c = ctrl[C_INV_TAUR]
-    eps = ctrl[C_LOAD_EPS]
+    eps = run[R_LOAD_EPS]
     eps2 = eps * eps
-    load_clip = ctrl[C_LOAD_CLIP]  # fraction of the drive's torque limit; 0: no clipping
-    n_sub = int(ctrl[C_SUBSTEPS])
-    per_log = int(ctrl[C_PER_LOG])
-    log_avg = ctrl[C_LOG_AVG] > 0.5
+    load_clip = run[R_LOAD_CLIP]  # fraction of the drive's torque limit; 0: no clipping
+    n_sub = int(run[R_SUBSTEPS])
+    per_log = int(run[R_PER_LOG])
+    log_avg = run[R_LOG_AVG] > 0.5
     h = ts / n_sub
     n_log = out.shape[0]
 
@@ -166,17 +147,10 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
     ir_q = 0.0
     psi_m = psi_ref
     w_e = 0.0  # electrical rotor speed, rad/s (the plant's fifth state, np x mechanical)
-    w_f = 0.0
-    psi_est = psi_ref
-    integ_w = 0.0
-    t_ref = 0.0
-    # the d integrator holds the standstill voltage Rs i_d beyond the decoupling feed-forward
-    integ_d = rs * i_d + kr_c * inv_taur_c * psi_ref
-    integ_q = 0.0
-    dpsi = 0.0
-    u_mag = 0.0
     u_d_app = rs * i_d  # voltage applied during the present period (computed one period earlier)
     u_q_app = 0.0
+    st = np.empty(N_STATE)  # the drive's state (controller.py)
+    init_state(st, ctrl, u_d_app)
     ps = 0
     pl = 0
     u_d_last = u_d_app
@@ -216,88 +190,10 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
         a_lr = 0.0
         for _m in range(per_log):
             t = k * ts
-            # ===== controller at t_k: sample, compute frame speed now and voltage for the next period =====
-            w_m = w_e  # measured electrical speed (ideal encoder)
-            w_f += alpha_w * (w_m - w_f)
-            psi_est += a_flux * (lm_c * i_d - psi_est)  # rotor-flux model (nominal tau_r)
-            psi_e = psi_est if psi_est > 0.05 else 0.05
             speed_ref, ps = _knot_value(ts_k, vs_k, ps, t)
             load_ref, pl = _knot_value(tl_k, vl_k, pl, t)
-
-            # field weakening: 1/omega feed-forward plus an integral loop on the commanded |u|
-            aw = abs(w_f)
-            psi_ff = psi_ref if aw <= w_base else psi_ref * w_base / aw
-            dpsi += fw_gain_ts * (u_fw - u_mag) / (kr_c * (aw if aw > w_base else w_base))
-            psi_star = psi_ff + dpsi
-            if psi_star > psi_ref:
-                dpsi = psi_ref - psi_ff
-                psi_star = psi_ref
-            elif psi_star < psi_min:
-                dpsi = psi_min - psi_ff
-                psi_star = psi_min
-            # flux-forcing d current: the flux follows psi* with time constant tau_r / (1 + kforce)
-            id_ref = (psi_star + kforce * (psi_star - psi_e)) / lm_c
-            if id_ref < -id_neg_max:
-                id_ref = -id_neg_max
-            elif id_ref > 0.95 * imax:
-                id_ref = 0.95 * imax
-            iq_max = math.sqrt(imax * imax - id_ref * id_ref)
-            t_lim = kt_c * psi_e * iq_max  # torque Imax allows at the present flux
-
-            # speed PI (every speed_every periods), conditional integration as anti-windup
-            if k % speed_every == 0:
-                e_w = speed_ref - w_f
-                t_un = kp_w * e_w + integ_w
-                if t_un > t_lim:
-                    if e_w < 0.0:
-                        integ_w += ki_w_ts * e_w
-                elif t_un < -t_lim:
-                    if e_w > 0.0:
-                        integ_w += ki_w_ts * e_w
-                else:
-                    integ_w += ki_w_ts * e_w
-                if integ_w > t_lim:
-                    integ_w = t_lim
-                elif integ_w < -t_lim:
-                    integ_w = -t_lim
-                t_ref = kp_w * e_w + integ_w
-            if t_ref > t_lim:
-                t_ref = t_lim
-            elif t_ref < -t_lim:
-                t_ref = -t_lim
-            iq_ref = t_ref / (kt_c * psi_e)
-            if iq_ref > iq_max:
-                iq_ref = iq_max
-            elif iq_ref < -iq_max:
-                iq_ref = -iq_max
-            # indirect FOC: frame = rotor + slip; the slip is bounded (below the breakdown slip) so that a
-            # flux estimate that has collapsed in a transient cannot throw the frame away
-            slip = lm_c * inv_taur_c * iq_ref / psi_e
-            if slip > slip_max:
-                slip = slip_max
-            elif slip < -slip_max:
-                slip = -slip_max
-            w_s = w_m + slip
-
-            # dq current PIs with decoupling feed-forward; vector limit; integrators frozen when limited
-            e_d = id_ref - i_d
-            e_q = iq_ref - i_q
-            ff_d = -w_s * sls_c * i_q - kr_c * inv_taur_c * psi_e
-            ff_q = w_s * sls_c * i_d + kr_c * w_m * psi_e
-            n_id = integ_d + ki_i_ts * e_d
-            n_iq = integ_q + ki_i_ts * e_q
-            u_d_un = ff_d + kp_i * e_d + n_id
-            u_q_un = ff_q + kp_i * e_q + n_iq
-            u_mag = math.sqrt(u_d_un * u_d_un + u_q_un * u_q_un)
-            if u_mag > umax:
-                sc = umax / u_mag
-                u_d_next = u_d_un * sc
-                u_q_next = u_q_un * sc
-            else:
-                u_d_next = u_d_un
-                u_q_next = u_q_un
-                integ_d = n_id
-                integ_q = n_iq
+            # ===== controller at t_k: frame speed from now on, voltage for the next period =====
+            w_s, u_d_next, u_q_next, t_lim = control_step(st, ctrl, k, i_d, i_q, w_e, speed_ref)
 
             t_clip = load_clip * t_lim if load_clip > 0.0 else 1e300
 
@@ -408,12 +304,12 @@ def simulate_one(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
 
 
 @numba.njit(cache=True, parallel=True)
-def simulate_batch(plant, ctrl, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
+def simulate_batch(plant, ctrl, run, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
     """All experiments of a chunk, in parallel.
 
-    plant (n, N_PLANT) f64; ctrl (N_CTRL,) f64; ts_k/vs_k and tl_k/vl_k (n, K) f64 speed and load knots
-    (time s, value rad/s or N*m); out (n, n_log, N_CH) f32, filled; diag (n, N_DIAG) f64, filled if
-    with_diag.
+    plant (n, N_PLANT) f64; ctrl (N_CTRL,) f64 (controller.py); run (N_RUN,) f64;
+    ts_k/vs_k and tl_k/vl_k (n, K) f64 speed and load knots (time s, value rad/s or N*m);
+    out (n, n_log, N_CH) f32, filled; diag (n, N_DIAG) f64, filled if with_diag.
     """
     for e in numba.prange(out.shape[0]):
-        simulate_one(plant[e], ctrl, ts_k[e], vs_k[e], tl_k[e], vl_k[e], out[e], diag[e], with_diag)
+        simulate_one(plant[e], ctrl, run, ts_k[e], vs_k[e], tl_k[e], vl_k[e], out[e], diag[e], with_diag)

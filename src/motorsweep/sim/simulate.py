@@ -8,20 +8,7 @@ instantaneous value at the end of each interval instead. u_d/u_q are the voltage
 
 Memory is per call: the output array plus a few knot arrays, so the data pipeline can stream chunks.
 
-The drive (kernel.py), tuned on cfg.motor even when `motors` gives the plant other parameters:
-  * speed PI every 500 us on the filtered (2 pi 500 rad/s) electrical speed, Kp = (J/np) 2 xi w0,
-    Ki = (J/np) w0^2, conditional-integration anti-windup; torque limited to 1.5 np (Lm/Lr) psi_est
-    sqrt(Imax^2 - i_d*^2), i.e. what Imax allows at the present (estimated) flux;
-  * flux reference: 1 Wb, a 1/omega feed-forward above fw_ff_base_hz, corrected by an integral loop that
-    holds the commanded |u| at fw_voltage_frac x 326.6 V (voltage-feedback field weakening);
-  * i_d* = (psi* + k (psi* - psi_est)) / Lm (flux forcing, so field weakening keeps up with fast speed
-    ramps; may go down to -id_neg_frac x Imax), i_q* = T* / (1.5 np (Lm/Lr) psi_est), |i*| <= Imax;
-    psi_est is the drive's rotor-flux model (nominal tau_r) driven by the measured i_d; it equals psi* in
-    steady state and is used where SPEC writes psi_r* so that orientation holds during flux transients;
-  * slip = (Lm/tau_r) i_q* / psi_est, omega_s = np W_measured + slip;
-  * dq current PIs, Kp = sigma Ls w_c, Ki = R' w_c (w_c = current_bw), decoupling feed-forward
-    (-omega_s sigma Ls i_q - (Lm/Lr) psi/tau_r, omega_s sigma Ls i_d + (Lm/Lr) omega_r psi), voltage
-    vector scaled to 326.6 V, integrators frozen while limited.
+The drive is described in controller.py, the motor model in plant.py, the time stepping in kernel.py.
 """
 
 from __future__ import annotations
@@ -36,6 +23,7 @@ from motorsweep.signals import CHANNELS
 
 from . import kernel as K
 from . import plant as P
+from .controller import controller_constants
 from .params import MotorParams, SimConfig, validate, validate_motor
 from .profiles import draw_profiles, pack_knots
 
@@ -59,44 +47,14 @@ def plant_vector(m: MotorParams) -> np.ndarray:
     return v
 
 
-def controller_vector(cfg: SimConfig) -> np.ndarray:
-    """The kernel's controller constants, float64 (N_CTRL,), tuned on the nominal motor cfg.motor."""
-    m, c = cfg.motor, cfg.controller
-    ts = 1.0 / c.control_hz
-    j_el = m.J / m.pole_pairs  # inertia seen by electrical speed: (J/np) d(omega_r)/dt = T
-    sls = m.Ls - m.Lm**2 / m.Lr
-    r_eq = m.Rs + m.Rr * (m.Lm / m.Lr) ** 2  # resistance the current loop sees after decoupling
-    tau_r = m.Lr / m.Rr
-    v = np.empty(K.N_CTRL)
-    v[K.C_TS] = ts
-    v[K.C_SPEED_EVERY] = c.speed_every
-    v[K.C_KP_W] = j_el * 2.0 * c.speed_xi * c.speed_omega0
-    v[K.C_KI_W] = j_el * c.speed_omega0**2
-    v[K.C_ALPHA_W] = 1.0 - math.exp(-c.speed_filter_bw * ts)
-    # PI zero cancels the R/L pole: closed current loop ~ first order at current_bw
-    v[K.C_KP_I] = sls * c.current_bw
-    v[K.C_KI_I] = r_eq * c.current_bw
-    v[K.C_PSI_REF] = c.psi_ref
-    v[K.C_PSI_MIN] = c.psi_min
-    v[K.C_KFORCE] = c.flux_forcing
-    v[K.C_ID_NEG] = c.id_neg_frac * m.I_max
-    v[K.C_SLIP_MAX] = c.slip_max
-    v[K.C_UMAX] = m.U_max
-    v[K.C_IMAX] = m.I_max
-    v[K.C_U_FW] = c.fw_voltage_frac * m.U_max
-    v[K.C_FW_GAIN] = c.fw_bw
-    v[K.C_W_BASE] = 2.0 * math.pi * c.fw_ff_base_hz
-    v[K.C_LM] = m.Lm
-    v[K.C_LR] = m.Lr
-    v[K.C_A_FLUX] = 1.0 - math.exp(-ts / tau_r)
-    v[K.C_SIGLS] = sls
-    v[K.C_KT] = 1.5 * m.pole_pairs * m.Lm / m.Lr
-    v[K.C_INV_TAUR] = 1.0 / tau_r
-    v[K.C_LOAD_EPS] = cfg.load.speed_eps
-    v[K.C_LOAD_CLIP] = cfg.load.clip_fraction if cfg.load.clip_to_drive else 0.0
-    v[K.C_SUBSTEPS] = cfg.integration.substeps
-    v[K.C_PER_LOG] = round(c.control_hz / cfg.logging.rate_hz)
-    v[K.C_LOG_AVG] = 1.0 if cfg.logging.mode == "average" else 0.0
+def run_vector(cfg: SimConfig) -> np.ndarray:
+    """The kernel's load, integration and logging settings, float64 (N_RUN,)."""
+    v = np.empty(K.N_RUN)
+    v[K.R_LOAD_EPS] = cfg.load.speed_eps
+    v[K.R_LOAD_CLIP] = cfg.load.clip_fraction if cfg.load.clip_to_drive else 0.0
+    v[K.R_SUBSTEPS] = cfg.integration.substeps
+    v[K.R_PER_LOG] = round(cfg.controller.control_hz / cfg.logging.rate_hz)
+    v[K.R_LOG_AVG] = 1.0 if cfg.logging.mode == "average" else 0.0
     return v
 
 
@@ -144,7 +102,8 @@ def run_chunk(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
     elif out.shape != shape or out.dtype != np.float32 or not out.flags.c_contiguous:
         raise ValueError(f"run_chunk: out must be C-contiguous float32 {shape}, got {out.dtype} {out.shape}")
     diag = np.zeros((n, K.N_DIAG))
-    K.simulate_batch(plant, controller_vector(cfg), ts_k, vs_k, tl_k, vl_k, out, diag, with_diag)
+    K.simulate_batch(plant, controller_constants(cfg), run_vector(cfg), ts_k, vs_k, tl_k, vl_k, out, diag,
+                     with_diag)
     return out, diag
 
 

@@ -111,7 +111,7 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
             raise ValueError(f"init_from={cfg['init_from']} is a {spec['model']['name']} at window "
                              f"{spec['window']}; this run asks for {cfg['model']['name']} at {cfg['window']}")
     else:
-        normaliser = Normaliser.fit(ds.arrays("train"), list(ds.channels))
+        normaliser = Normaliser.from_dataset(ds, "train")  # min/max from the manifest: no pass over the data
         model = build_model(cfg["model"], cfg["window"], len(INPUTS), len(targets))
     model.to(device)
     n_params = sum(p.numel() for p in model.parameters())
