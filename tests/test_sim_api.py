@@ -41,7 +41,8 @@ def test_magnetising_curve_of_the_saturating_motor():
     slopes = [plant.mag_current(p, *args)[1] for p in (0.6, 0.9, 1.2, 1.45, 1.6)]
     assert all(a < b for a, b in zip(slopes, slopes[1:], strict=False))
     with pytest.raises(ValueError, match="motor.Lm_unsat"):
-        sim_config({"motor": {"Lm_unsat": 0.1}})
+        sim_config({"motor": {"saturation": True, "Lm_unsat": 0.1}})
+    sim_config({"motor": {"Lm_unsat": 0.1}})  # irrelevant (and accepted) while saturation is off
 
 
 def test_overrides_merge_onto_defaults():

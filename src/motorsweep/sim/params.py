@@ -166,9 +166,9 @@ def validate_motor(m: MotorParams, prefix: str = "motor") -> None:
         v = getattr(m, k)
         if not (math.isfinite(v) and v >= 0):
             _fail(f"{prefix}.{k}", v, "must be >= 0")
-    if m.Lm_unsat <= m.Lm:
+    if m.saturation and m.Lm_unsat <= m.Lm:
         _fail(f"{prefix}.Lm_unsat", m.Lm_unsat, f"must exceed {prefix}.Lm={m.Lm} (saturation lowers Lm)")
-    if not m.psi_knee_low < m.psi_nom < m.psi_knee_high:
+    if m.saturation and not m.psi_knee_low < m.psi_nom < m.psi_knee_high:
         _fail(f"{prefix}.psi_knee_low/high", (m.psi_knee_low, m.psi_knee_high),
               f"must bracket {prefix}.psi_nom={m.psi_nom}")
 

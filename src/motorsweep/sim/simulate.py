@@ -38,12 +38,13 @@ def plant_vector(m: MotorParams) -> np.ndarray:
     v[P.P_LSS], v[P.P_LSR] = m.L_sigma_s, m.L_sigma_r
     v[P.P_NP], v[P.P_J] = m.pole_pairs, m.J
     v[P.P_BV], v[P.P_TC] = m.friction_viscous, m.friction_coulomb
-    v[P.P_SAT] = 1.0 if m.saturation else 0.0
-    k1, k2 = m.psi_knee_low, m.psi_knee_high
-    # curve through the rated point (psi_nom, psi_nom/Lm), see plant.py
-    c2 = (m.psi_nom / m.Lm - m.psi_nom / m.Lm_unsat) / (m.psi_nom - k1) ** 2
-    v[P.P_LU_INV], v[P.P_K1], v[P.P_K2] = 1.0 / m.Lm_unsat, k1, k2
-    v[P.P_C2], v[P.P_C3] = c2, 4.0 * c2 / (k2 - k1)
+    if m.saturation:
+        v[P.P_SAT] = 1.0
+        k1, k2 = m.psi_knee_low, m.psi_knee_high
+        # curve through the rated point (psi_nom, psi_nom/Lm), see plant.py
+        c2 = (m.psi_nom / m.Lm - m.psi_nom / m.Lm_unsat) / (m.psi_nom - k1) ** 2
+        v[P.P_LU_INV], v[P.P_K1], v[P.P_K2] = 1.0 / m.Lm_unsat, k1, k2
+        v[P.P_C2], v[P.P_C3] = c2, 4.0 * c2 / (k2 - k1)
     return v
 
 
