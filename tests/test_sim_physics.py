@@ -159,6 +159,14 @@ def test_power_balance_within_integration_error(saturation):
     assert 0.15 < e6 / e3 < 0.35 and 0.15 < m6 / m3 < 0.35
 
 
+def test_integration_step_is_converged():
+    """The default 83 us RK4 step against a 4x finer one over random profiles: same data to < 0.1 %."""
+    coarse = simulate(CFG, [7, 8], 10.0)
+    fine = simulate(sim_config({"integration": {"substeps": 12}}), [7, 8], 10.0)
+    scale = np.abs(fine).max(axis=(0, 1)) + 1e-9
+    assert (np.abs(coarse - fine).max(axis=(0, 1)) / scale).max() < 1e-3
+
+
 def test_same_seed_identical_bytes_and_seeds_differ():
     a = simulate(CFG, [3, 5, 7], 2.0)
     b = simulate(CFG, [3, 5, 7], 2.0)
