@@ -138,3 +138,21 @@ def test_logged_references_are_the_ones_used():
     for col, (t, v) in (("speed_ref", (t_s, v_s)), ("load_ref", (t_l, v_l))):
         expected = evaluate(t, v, t_ctrl).reshape(-1, 16).mean(axis=1)
         np.testing.assert_allclose(x[:, C[col]], expected, rtol=1e-5, atol=1e-3)
+
+
+def test_explicit_references_replace_the_drawn_profiles():
+    cfg = sim_config()
+    ref = ([0.0, 0.5, 3.0], [0.0, 200.0, 200.0], [0.0, 3.0], [5.0, 5.0])
+    x = simulate(cfg, [0, 1], 2.0, references=[ref, ref])
+    assert x[0].tobytes() == x[1].tobytes()  # the seed no longer matters
+    assert x[0, -1, C["speed_ref"]] == pytest.approx(200.0) and x[0, -1, C["load_ref"]] == pytest.approx(5.0)
+    for bad, word in [
+        (([0.1, 3.0], [0.0, 0.0], [0.0, 3.0], [0.0, 0.0]), "start at 0"),
+        (([0.0, 1.0], [0.0, 0.0], [0.0, 3.0], [0.0, 0.0]), "reach duration_s=2.0"),
+        (([0.0, 3.0], [0.0], [0.0, 3.0], [0.0, 0.0]), "equal length"),
+        (([0.0, 3.0], [0.0, np.nan], [0.0, 3.0], [0.0, 0.0]), "NaN"),
+    ]:
+        with pytest.raises(ValueError, match=r"references\[0\].*" + word):
+            simulate(cfg, [0], 2.0, references=[bad])
+    with pytest.raises(ValueError, match="1 entries for 2 seeds"):
+        simulate(cfg, [0, 1], 2.0, references=[ref])

@@ -50,6 +50,27 @@ def draw_profiles(seed: int, p: ProfileParams, motor: MotorParams, duration_s: f
     return t_s, v_s, t_l, v_l
 
 
+def check_knots(ref, duration_s: float, name: str = "references"):
+    """Validate user knots (t_speed, speed, t_load, load); return them as float64 arrays.
+
+    ValueError naming `name` if a pair has different lengths, fewer than 2 knots, times that do not start
+    at 0, do not increase strictly or end before duration_s, or non-finite values.
+    """
+    try:
+        t_s, v_s, t_l, v_l = (np.asarray(a, dtype=np.float64) for a in ref)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{name}: expected (t_speed, speed, t_load, load) arrays: {e}") from None
+    for what, t, v in (("speed", t_s, v_s), ("load", t_l, v_l)):
+        if t.ndim != 1 or t.shape != v.shape or len(t) < 2:
+            raise ValueError(f"{name}: {what} knots need two 1-D arrays of equal length >= 2")
+        if not (np.isfinite(t).all() and np.isfinite(v).all()):
+            raise ValueError(f"{name}: {what} knots contain NaN or inf")
+        if t[0] != 0.0 or np.any(np.diff(t) <= 0) or t[-1] < duration_s:
+            raise ValueError(f"{name}: {what} knot times must start at 0, increase strictly and reach "
+                             f"duration_s={duration_s} (they span {t[0]}..{t[-1]})")
+    return t_s, v_s, t_l, v_l
+
+
 def pack_knots(knots: list[tuple[np.ndarray, np.ndarray]]):
     """Pad per-experiment knot lists into (n, K) arrays; padding repeats the last knot (never reached)."""
     k_max = max(len(t) for t, _ in knots)

@@ -25,7 +25,7 @@ from . import kernel as K
 from . import plant as P
 from .controller import controller_constants
 from .params import MotorParams, SimConfig, validate, validate_motor
-from .profiles import draw_profiles, pack_knots
+from .profiles import check_knots, draw_profiles, pack_knots
 
 # Bump whenever the simulator's numbers change (datasets hash it).
 SIM_VERSION = "1.2.0"
@@ -87,7 +87,7 @@ def run_chunk(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
               knots: list | None = None, out: np.ndarray | None = None):
     """One kernel call for `seeds`; returns (out (n, T, C) float32, diag (n, N_DIAG) float64).
 
-    `knots` (for tests) replaces the drawn profiles: a list of (t_speed, speed, t_load, load) per seed.
+    `knots` replaces the drawn profiles: a list of (t_speed, speed, t_load, load) per seed (checked).
     `out`: optional C-contiguous float32 array of that shape to fill in place (no extra copy).
     """
     n = len(seeds)
@@ -95,6 +95,8 @@ def run_chunk(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
     plant = np.stack([plant_vector(m) for m in motors]) if n else np.zeros((0, P.N_PLANT))
     if knots is None:
         knots = [draw_profiles(int(s), cfg.profile, cfg.motor, duration_s) for s in seeds]
+    else:
+        knots = [check_knots(r, duration_s, f"knots[{i}]") for i, r in enumerate(knots)]
     ts_k, vs_k = pack_knots([(k[0], k[1]) for k in knots])
     tl_k, vl_k = pack_knots([(k[2], k[3]) for k in knots])
     shape = (n, n_samples(cfg, duration_s), len(CHANNELS))
@@ -111,13 +113,16 @@ def run_chunk(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
 def simulate(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
              motors: Sequence[MotorParams] | None = None,
              progress: Callable[[int, int], None] | None = None,
-             chunk_size: int = 16) -> np.ndarray:
+             chunk_size: int = 16, references: Sequence | None = None) -> np.ndarray:
     """Simulate one experiment per seed.
 
     cfg: the SimConfig (controller tuned on cfg.motor); seeds: one non-negative int per experiment (it
     draws that experiment's speed and load references); duration_s: length of every experiment, s;
     motors: optional MotorParams per experiment for the plant (default cfg.motor for all);
-    progress: optional callable(done_experiments, total), called after each chunk of `chunk_size`.
+    progress: optional callable(done_experiments, total), called after each chunk of `chunk_size`;
+    references: optional, per experiment, (t_speed, speed, t_load, load) knots of piecewise-linear
+    references (s, electrical rad/s, s, N*m; times from 0, increasing, reaching duration_s) that replace
+    the drawn profiles (e.g. the sensor surrogate's operating points).
 
     Returns float32 (n_experiments, n_samples, len(CHANNELS)), channels in CHANNELS order, 250 Hz.
     """
@@ -127,11 +132,16 @@ def simulate(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
     seeds = [int(s) if isinstance(s, (int, np.integer)) and not isinstance(s, bool) else s for s in seeds]
     _check_args(cfg, seeds, duration_s, motors)
     n = len(seeds)
+    if references is not None:
+        if len(references) != n:
+            raise ValueError(f"simulate: references has {len(references)} entries for {n} seeds")
+        references = [check_knots(r, duration_s, f"references[{i}]") for i, r in enumerate(references)]
     out = np.empty((n, n_samples(cfg, duration_s), len(CHANNELS)), dtype=np.float32)
     for a in range(0, n, chunk_size):
         b = min(n, a + chunk_size)
         sub = None if motors is None else motors[a:b]
-        run_chunk(cfg, seeds[a:b], duration_s, sub, out=out[a:b])  # fills the slice in place
+        refs = None if references is None else references[a:b]
+        run_chunk(cfg, seeds[a:b], duration_s, sub, knots=refs, out=out[a:b])  # fills the slice in place
         if progress is not None:
             progress(b, n)
     return out
