@@ -40,12 +40,22 @@ def store(tmp_path) -> str:
     return f"sqlite:///{tmp_path / 'mlflow.db'}"
 
 
-def run_cli(args: list[str], home: Path, timeout: float = 300, check: bool = True) -> subprocess.CompletedProcess:
+def run_cli(
+    args: list[str], home: Path, timeout: float = 300, check: bool = True
+) -> subprocess.CompletedProcess:
     """Run `python -m motorsweep ARGS` in a real subprocess with MOTORSWEEP_HOME=home."""
     env = dict(os.environ, MOTORSWEEP_HOME=str(home), PYTHONUNBUFFERED="1")
-    proc = subprocess.run([sys.executable, "-m", "motorsweep", *args], cwd=REPO, env=env, capture_output=True,
-                          text=True, timeout=timeout)
+    proc = subprocess.run(
+        [sys.executable, "-m", "motorsweep", *args],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
     if check and proc.returncode != 0:
-        raise AssertionError(f"motorsweep {' '.join(args)} exited {proc.returncode}\n--- stdout\n{proc.stdout}"
-                             f"\n--- stderr\n{proc.stderr[-6000:]}")
+        raise AssertionError(
+            f"motorsweep {' '.join(args)} exited {proc.returncode}\n--- stdout\n{proc.stdout}"
+            f"\n--- stderr\n{proc.stderr[-6000:]}"
+        )
     return proc

@@ -50,13 +50,29 @@ def test_every_model_config_composes_and_builds():
         build_model(cfg["model"], w, 3, 1)
 
 
-@pytest.mark.parametrize("model,window", [("ffnn_shallow", 20), ("rnn_shallow", 30), ("lstm_shallow", 30),
-                                          ("cnn_shallow", 60), ("encdec_diag_birnn_skip", 40)])
+@pytest.mark.parametrize(
+    "model,window",
+    [
+        ("ffnn_shallow", 20),
+        ("rnn_shallow", 30),
+        ("lstm_shallow", 30),
+        ("cnn_shallow", 60),
+        ("encdec_diag_birnn_skip", 40),
+    ],
+)
 def test_one_short_training_run_per_family(home, store, model, window):
     from motorsweep.train.job import load_run_model, run_job
 
-    cfg = compose_run([f"model={model}", f"window={window}", f"mlflow.tracking_uri={store}", *FAST,
-                       "eval.step=1", "eval.sc_stride=50"])
+    cfg = compose_run(
+        [
+            f"model={model}",
+            f"window={window}",
+            f"mlflow.tracking_uri={store}",
+            *FAST,
+            "eval.step=1",
+            "eval.sc_stride=50",
+        ]
+    )
     out = run_job(cfg)
     assert out["status"] == "finished", out
     run = MlflowClient(store).get_run(out["run_id"])
@@ -74,8 +90,9 @@ def test_one_short_training_run_per_family(home, store, model, window):
     assert "eval/prediction_test.png" in artifacts and "eval/sc_smape_test.npz" in artifacts
     # the logged weights reproduce the model
     model_back, normaliser, spec = load_run_model(out["run_id"])
-    assert spec["window"] == window and sum(p.numel() for p in model_back.parameters()) == \
-        int(run.data.metrics["n_params"])
+    assert spec["window"] == window and sum(p.numel() for p in model_back.parameters()) == int(
+        run.data.metrics["n_params"]
+    )
 
 
 def test_same_config_and_seed_give_same_numbers(home, store, tmp_path):
@@ -90,8 +107,15 @@ def test_same_config_and_seed_give_same_numbers(home, store, tmp_path):
 
 
 def _sweep_args(store: str) -> list[str]:
-    return ["-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "model=ffnn_shallow,rnn_shallow",
-            "window=20,30", f"mlflow.tracking_uri={store}", *FAST]
+    return [
+        "-m",
+        "hydra/launcher=joblib",
+        "hydra.launcher.n_jobs=2",
+        "model=ffnn_shallow,rnn_shallow",
+        "window=20,30",
+        f"mlflow.tracking_uri={store}",
+        *FAST,
+    ]
 
 
 @pytest.mark.parametrize("attempt", [0, 1])
@@ -114,11 +138,24 @@ def test_joblib_multirun_logs_four_children_under_one_parent_then_skips(home, tm
 
 
 def test_killed_sweep_restarts_and_finishes_each_config_once(home, store):
-    args = ["-m", "model=ffnn_shallow", "window=20,30,40", f"mlflow.tracking_uri={store}", *FAST,
-            "trainer.epochs=25", "trainer.patience=100"]
+    args = [
+        "-m",
+        "model=ffnn_shallow",
+        "window=20,30,40",
+        f"mlflow.tracking_uri={store}",
+        *FAST,
+        "trainer.epochs=25",
+        "trainer.patience=100",
+    ]
     env = dict(os.environ, MOTORSWEEP_HOME=str(home))
-    proc = subprocess.Popen([sys.executable, "-m", "motorsweep", *args], cwd=REPO, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "motorsweep", *args],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     deadline = time.time() + 240
     try:
         while time.time() < deadline:
@@ -145,8 +182,17 @@ def test_killed_sweep_restarts_and_finishes_each_config_once(home, store):
 
 
 def test_nan_loss_fails_that_run_and_the_sweep_goes_on(home, store):
-    run_cli(["-m", "model=ffnn_shallow", "window=20", "debug.nan_at_step=3,null",
-             f"mlflow.tracking_uri={store}", *FAST], home)
+    run_cli(
+        [
+            "-m",
+            "model=ffnn_shallow",
+            "window=20",
+            "debug.nan_at_step=3,null",
+            f"mlflow.tracking_uri={store}",
+            *FAST,
+        ],
+        home,
+    )
     runs = child_runs(store)
     assert sorted(r.info.status for r in runs) == ["FAILED", "FINISHED"]
     failed = next(r for r in runs if r.info.status == "FAILED")
@@ -162,10 +208,24 @@ def _free_port() -> int:
 def test_logs_to_a_real_mlflow_server(home, tmp_path):
     port = _free_port()
     server = subprocess.Popen(
-        [str(Path(sys.executable).parent / "mlflow"), "server", "--host", "127.0.0.1", "--port", str(port),
-         "--backend-store-uri", f"sqlite:///{tmp_path / 'server.db'}",
-         "--artifacts-destination", str(tmp_path / "server_artifacts"), "--workers", "1"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        [
+            str(Path(sys.executable).parent / "mlflow"),
+            "server",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--backend-store-uri",
+            f"sqlite:///{tmp_path / 'server.db'}",
+            "--artifacts-destination",
+            str(tmp_path / "server_artifacts"),
+            "--workers",
+            "1",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     uri = f"http://127.0.0.1:{port}"
     try:
         for _ in range(120):
@@ -180,20 +240,25 @@ def test_logs_to_a_real_mlflow_server(home, tmp_path):
         runs = child_runs(uri)
         assert len(runs) == 1 and runs[0].info.status == "FINISHED"
         assert "test/i_d/mae" in runs[0].data.metrics
-        assert {a.path for a in MlflowClient(uri).list_artifacts(runs[0].info.run_id, "model")} >= \
-            {"model/state_dict.pt", "model/spec.json"}
+        assert {a.path for a in MlflowClient(uri).list_artifacts(runs[0].info.run_id, "model")} >= {
+            "model/state_dict.pt",
+            "model/spec.json",
+        }
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=30)
 
 
-@pytest.mark.parametrize("override,message", [
-    ("model=nope", "encdec_diag_birnn_skip"),        # Hydra lists the available models
-    ("window=abc", "window"),
-    ("trainer.lrr=0.1", "lrr"),
-    ("target=speed", "target='speed'"),
-    ("model.hiden_size=3", "hiden_size"),
-])
+@pytest.mark.parametrize(
+    "override,message",
+    [
+        ("model=nope", "encdec_diag_birnn_skip"),  # Hydra lists the available models
+        ("window=abc", "window"),
+        ("trainer.lrr=0.1", "lrr"),
+        ("target=speed", "target='speed'"),
+        ("model.hiden_size=3", "hiden_size"),
+    ],
+)
 def test_bad_overrides_give_clear_errors(home, store, override, message):
     proc = run_cli([override, f"mlflow.tracking_uri={store}", *FAST], home, check=False)
     assert proc.returncode != 0

@@ -8,4 +8,11 @@ Layout (one folder per stage of the study):
   metrics   MAE, RMSE, SMAPE, R2 and signal complexity
 """
 
+import os as _os
+import time as _time
+
 __version__ = "0.1.0"
+
+# When motorsweep was first imported (about process start for `python -m motorsweep`), or $MOTORSWEEP_T0
+# when a benchmark sets it at spawn: the origin of a run's fixed-cost figure `cost/first_batch_s`.
+STARTED_AT = float(_os.environ.get("MOTORSWEEP_T0") or _time.time())

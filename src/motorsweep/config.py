@@ -90,8 +90,16 @@ def register() -> None:
 
 # Keys that do not change a run's numbers: they stay out of its configuration hash, so moving a sweep to
 # another machine, store or launcher still finds its finished runs.
-_UNSHAPING = ("mlflow", "force", "sweep", "trainer.device", "trainer.num_workers", "trainer.threads",
-              "trainer.progress", "eval.batch_size")
+_UNSHAPING = (
+    "mlflow",
+    "force",
+    "sweep",
+    "trainer.device",
+    "trainer.num_workers",
+    "trainer.threads",
+    "trainer.progress",
+    "eval.batch_size",
+)
 
 
 def targets_of(target: str) -> list[str]:

@@ -30,14 +30,22 @@ class SplitScores:
 def scored_steps(n_samples: int, margin: int, step: int) -> np.ndarray:
     """Indices of the scored time steps of an experiment of `n_samples` samples."""
     if n_samples <= 2 * margin:
-        raise ValueError(f"an experiment of {n_samples} samples is too short to score with eval.margin={margin} "
-                         f"(needs more than {2 * margin}); use longer experiments or a smaller margin")
+        raise ValueError(
+            f"an experiment of {n_samples} samples is too short to score with eval.margin={margin} "
+            f"(needs more than {2 * margin}); use longer experiments or a smaller margin"
+        )
     return np.arange(margin, n_samples - margin, step)
 
 
 @torch.no_grad()
-def predict_experiment(model: torch.nn.Module, x: np.ndarray, window: int, steps: np.ndarray,
-                       device: torch.device, batch_size: int = 2048) -> np.ndarray:
+def predict_experiment(
+    model: torch.nn.Module,
+    x: np.ndarray,
+    window: int,
+    steps: np.ndarray,
+    device: torch.device,
+    batch_size: int = 2048,
+) -> np.ndarray:
     """Normalised predictions at `steps` for one experiment.
 
     x: (T, C_in) normalised inputs. Returns (len(steps), C_out).
@@ -52,16 +60,20 @@ def predict_experiment(model: torch.nn.Module, x: np.ndarray, window: int, steps
     if model.output_mode == "middle":
         starts = steps - half
         if starts.min() < 0 or starts.max() > T - window:
-            raise ValueError(f"window={window} does not fit around the scored steps (eval.margin must be at "
-                             f"least {window - half})")
-        outs = [model(views[torch.as_tensor(starts[i:i + batch_size], device=device)]).float()
-                for i in range(0, len(starts), batch_size)]
+            raise ValueError(
+                f"window={window} does not fit around the scored steps (eval.margin must be at "
+                f"least {window - half})"
+            )
+        outs = [
+            model(views[torch.as_tensor(starts[i : i + batch_size], device=device)]).float()
+            for i in range(0, len(starts), batch_size)
+        ]
         return torch.cat(outs).cpu().numpy()
     # seq2seq: non-overlapping tiles, the last one aligned with the end of the experiment.
     starts = np.unique(np.r_[np.arange(0, T - window + 1, window), T - window])
     full = torch.empty(T, model_out_channels(model, views[:1]), device=device)
     for i in range(0, len(starts), batch_size):
-        s = torch.as_tensor(starts[i:i + batch_size], device=device)
+        s = torch.as_tensor(starts[i : i + batch_size], device=device)
         pred = model(views[s]).float()  # (b, C_out, W)
         idx = s[:, None] + torch.arange(window, device=device)[None, :]
         full[idx.reshape(-1)] = pred.permute(0, 2, 1).reshape(-1, pred.shape[1])
@@ -73,9 +85,21 @@ def model_out_channels(model: torch.nn.Module, probe: torch.Tensor) -> int:
     return int(out_channels) if out_channels is not None else int(model(probe).shape[1])
 
 
-def evaluate_split(model, experiments: list[np.ndarray], normaliser, inputs: list[str], targets: list[str],
-                   window: int, device, margin: int = 100, step: int = 1, batch_size: int = 2048,
-                   sc_window: int = 100, sc_stride: int = 10, example_steps: int | None = None) -> SplitScores:
+def evaluate_split(
+    model,
+    experiments: list[np.ndarray],
+    normaliser,
+    inputs: list[str],
+    targets: list[str],
+    window: int,
+    device,
+    margin: int = 100,
+    step: int = 1,
+    batch_size: int = 2048,
+    sc_window: int = 100,
+    sc_stride: int = 10,
+    example_steps: int | None = None,
+) -> SplitScores:
     """Metrics per target over all scored steps of `experiments` (raw (T, C) arrays in CHANNELS order).
 
     normaliser maps channels to (-1, 1); predictions are de-normalised before scoring.
@@ -95,13 +119,21 @@ def evaluate_split(model, experiments: list[np.ndarray], normaliser, inputs: lis
         for j, t in enumerate(targets):
             acc[t].update(true[:, j], pred[:, j])
             if step == 1 and len(steps) >= sc_window:
-                sc_parts[t].append(M.signal_complexity_pairs(true[:, j], pred[:, j], window=sc_window,
-                                                             stride=sc_stride))
+                sc_parts[t].append(
+                    M.signal_complexity_pairs(true[:, j], pred[:, j], window=sc_window, stride=sc_stride)
+                )
         if k == 0:
             keep = len(steps) if example_steps is None else min(len(steps), example_steps)
-            example = {"steps": steps[:keep], "true": true[:keep].astype(np.float32),
-                       "pred": pred[:keep].astype(np.float32), "targets": list(targets)}
+            example = {
+                "steps": steps[:keep],
+                "true": true[:keep].astype(np.float32),
+                "pred": pred[:keep].astype(np.float32),
+                "targets": list(targets),
+            }
     scores = {t: acc[t].compute() for t in targets}
-    sc_pairs = {t: (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
-                for t, parts in sc_parts.items() if parts}
+    sc_pairs = {
+        t: (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
+        for t, parts in sc_parts.items()
+        if parts
+    }
     return SplitScores(scores, n_steps, len(experiments), sc_pairs, example)

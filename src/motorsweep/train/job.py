@@ -9,14 +9,14 @@ from __future__ import annotations
 import json
 import random
 import tempfile
-import traceback
+import time
 from pathlib import Path
 
 import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from motorsweep import __version__, tracking
+from motorsweep import STARTED_AT, __version__, tracking
 from motorsweep.config import EvalConfig, TrainerConfig, config_hash, targets_of
 from motorsweep.data import Normaliser, WindowDataset, ensure_dataset, normalised_arrays
 from motorsweep.losses import make_loss
@@ -50,7 +50,9 @@ def check(cfg: dict) -> None:
         raise ValueError("mode=evaluate needs init_from=<MLflow run id> of the run to score")
     smallest = min_window(cfg["model"])
     if cfg["window"] < smallest:
-        raise ValueError(f"model {cfg['model']['name']} needs window >= {smallest}; got window={cfg['window']}")
+        raise ValueError(
+            f"model {cfg['model']['name']} needs window >= {smallest}; got window={cfg['window']}"
+        )
     make_loss(cfg["loss"])
     for split in cfg["eval"]["splits"]:
         if split not in ("train", "val", "test"):
@@ -61,7 +63,9 @@ def load_run_model(run_id: str, device: torch.device | str = "cpu"):
     """A finished run's best model and normaliser: (model, normaliser, spec dict)."""
     with tempfile.TemporaryDirectory() as tmp:
         spec = json.loads(Path(tracking.download(run_id, MODEL_SPEC, tmp)).read_text())
-        state = torch.load(tracking.download(run_id, MODEL_STATE, tmp), map_location=device, weights_only=True)
+        state = torch.load(
+            tracking.download(run_id, MODEL_STATE, tmp), map_location=device, weights_only=True
+        )
         normaliser = Normaliser.load(tracking.download(run_id, NORMALISER, tmp))
     model = build_model(spec["model"], spec["window"], spec["in_channels"], spec["out_channels"])
     model.load_state_dict(state)
@@ -108,8 +112,10 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
     if cfg.get("init_from"):
         model, normaliser, spec = load_run_model(cfg["init_from"], device)
         if spec["window"] != cfg["window"] or spec["model"]["name"] != cfg["model"]["name"]:
-            raise ValueError(f"init_from={cfg['init_from']} is a {spec['model']['name']} at window "
-                             f"{spec['window']}; this run asks for {cfg['model']['name']} at {cfg['window']}")
+            raise ValueError(
+                f"init_from={cfg['init_from']} is a {spec['model']['name']} at window "
+                f"{spec['window']}; this run asks for {cfg['model']['name']} at {cfg['window']}"
+            )
     else:
         normaliser = Normaliser.from_dataset(ds, "train")  # min/max from the manifest: no pass over the data
         model = build_model(cfg["model"], cfg["window"], len(INPUTS), len(targets))
@@ -117,20 +123,27 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
     n_params = sum(p.numel() for p in model.parameters())
 
     tags = {
-        "motorsweep.model": cfg["model"]["name"], "motorsweep.family": family(cfg["model"]["name"]),
-        "motorsweep.window": str(cfg["window"]), "motorsweep.loss": cfg["loss"]["name"],
-        "motorsweep.dataset": cfg["dataset"]["name"], "motorsweep.target": cfg["target"],
-        "motorsweep.seed": str(cfg["seed"]), "motorsweep.config_hash": chash,
-        "motorsweep.git_commit": tracking.git_commit() or "unknown", "motorsweep.version": __version__,
-        "motorsweep.mode": cfg["mode"], "motorsweep.dataset_path": str(ds.path),
+        "motorsweep.model": cfg["model"]["name"],
+        "motorsweep.family": family(cfg["model"]["name"]),
+        "motorsweep.window": str(cfg["window"]),
+        "motorsweep.loss": cfg["loss"]["name"],
+        "motorsweep.dataset": cfg["dataset"]["name"],
+        "motorsweep.target": cfg["target"],
+        "motorsweep.seed": str(cfg["seed"]),
+        "motorsweep.config_hash": chash,
+        "motorsweep.git_commit": tracking.git_commit() or "unknown",
+        "motorsweep.version": __version__,
+        "motorsweep.mode": cfg["mode"],
+        "motorsweep.dataset_path": str(ds.path),
     }
     if cfg.get("sweep"):
         tags["motorsweep.sweep"] = str(cfg["sweep"])
     if cfg.get("init_from"):
         tags["motorsweep.init_from"] = cfg["init_from"]
 
-    with tracking.RunLogger(experiment_id, run_name(cfg), tags,
-                            parent_run_id=tracking.parent_run_id(sweep_dir)) as run:
+    with tracking.RunLogger(
+        experiment_id, run_name(cfg), tags, parent_run_id=tracking.parent_run_id(sweep_dir)
+    ) as run:
         run.log_params(tracking.flatten_config(cfg))
         run.log_metrics({"n_params": float(n_params)})
         run.log_dict(cfg, "config.json")
@@ -141,23 +154,57 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
             in_idx, tgt_idx = channel_index(list(INPUTS)), channel_index(targets)
             train_ds = WindowDataset(norm_split["train"], in_idx, tgt_idx, cfg["window"], tcfg.train_stride)
             val_ds = WindowDataset(norm_split["val"], in_idx, tgt_idx, cfg["window"], 1)
+            log_times: list[float] = []
+
+            def on_epoch(rec: dict) -> None:
+                t = time.perf_counter()
+                run.log_metrics({k: v for k, v in rec.items() if k != "epoch"}, step=rec["epoch"])
+                log_times.append(time.perf_counter() - t)
+
             try:
-                result = fit(model, make_loss(cfg["loss"]), train_ds, val_ds, tcfg, device, cfg["seed"],
-                             on_epoch=lambda rec: run.log_metrics(
-                                 {k: v for k, v in rec.items() if k != "epoch"}, step=rec["epoch"]),
-                             nan_at_step=cfg["debug"]["nan_at_step"], log=log)
+                result = fit(
+                    model,
+                    make_loss(cfg["loss"]),
+                    train_ds,
+                    val_ds,
+                    tcfg,
+                    device,
+                    cfg["seed"],
+                    on_epoch=on_epoch,
+                    nan_at_step=cfg["debug"]["nan_at_step"],
+                    log=log,
+                )
             except NonFiniteLoss as err:
                 run.fail(f"non-finite loss: {err}")
                 log(f"run {run.run_id} failed: {err}")
                 return {"status": "failed", "run_id": run.run_id, "metrics": {}, "reason": str(err)}
-            run.log_metrics({"best_epoch": float(result.best_epoch), "best/val/loss": result.best_val_loss,
-                             "epochs_run": float(result.epochs_run)})
+            epoch_s = float(np.mean([r["epoch_time_s"] for r in result.history]))
+            run.log_metrics(
+                {
+                    "best_epoch": float(result.best_epoch),
+                    "best/val/loss": result.best_val_loss,
+                    "epochs_run": float(result.epochs_run),
+                    # fixed cost of a run: process start (or $MOTORSWEEP_T0, set by the bench) to first batch
+                    "cost/first_batch_s": result.first_batch_at - STARTED_AT,
+                    "cost/epoch_s": epoch_s,
+                    "cost/epoch_log_s": float(np.mean(log_times)),
+                    "cost/log_fraction": float(np.mean(log_times)) / max(epoch_s, 1e-9),
+                }
+            )
             run.set_tags({"motorsweep.stopped": result.stopped})
 
         with tempfile.TemporaryDirectory() as tmp:
-            spec = {"model": cfg["model"], "window": cfg["window"], "in_channels": len(INPUTS),
-                    "out_channels": len(targets), "inputs": list(INPUTS), "targets": targets}
-            torch.save({k: v.detach().cpu() for k, v in model.state_dict().items()}, Path(tmp) / "state_dict.pt")
+            spec = {
+                "model": cfg["model"],
+                "window": cfg["window"],
+                "in_channels": len(INPUTS),
+                "out_channels": len(targets),
+                "inputs": list(INPUTS),
+                "targets": targets,
+            }
+            torch.save(
+                {k: v.detach().cpu() for k, v in model.state_dict().items()}, Path(tmp) / "state_dict.pt"
+            )
             (Path(tmp) / "spec.json").write_text(json.dumps(spec, indent=1))
             run.log_artifact(Path(tmp) / "state_dict.pt", "model")
             run.log_artifact(Path(tmp) / "spec.json", "model")
@@ -172,13 +219,29 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
                 if not exps:
                     log(f"  {split}: no experiments, not scored")
                     continue
-                scores = evaluate_split(model, exps, normaliser, list(INPUTS), targets, cfg["window"], device,
-                                        ecfg.margin, ecfg.step, ecfg.batch_size, ecfg.sc_window,
-                                        ecfg.sc_stride, example_steps=int(ecfg.figure_seconds * 250))
+                scores = evaluate_split(
+                    model,
+                    exps,
+                    normaliser,
+                    list(INPUTS),
+                    targets,
+                    cfg["window"],
+                    device,
+                    ecfg.margin,
+                    ecfg.step,
+                    ecfg.batch_size,
+                    ecfg.sc_window,
+                    ecfg.sc_stride,
+                    example_steps=int(ecfg.figure_seconds * 250),
+                )
                 final.update(_flat_scores(split, scores))
-                log(f"  {split}: " + "  ".join(
-                    f"{t} MAE {m['mae']:.4g} SMAPE {m['smape']:.3g}% R2 {m['r2']:.4g}"
-                    for t, m in scores.metrics.items()))
+                log(
+                    f"  {split}: "
+                    + "  ".join(
+                        f"{t} MAE {m['mae']:.4g} SMAPE {m['smape']:.3g}% R2 {m['r2']:.4g}"
+                        for t, m in scores.metrics.items()
+                    )
+                )
                 arrays = {}
                 for t, (sc, sm) in scores.sc_pairs.items():
                     arrays[f"{t}/sc"], arrays[f"{t}/smape"] = sc, sm
@@ -186,17 +249,20 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
                     np.savez_compressed(Path(tmp) / f"sc_smape_{split}.npz", **arrays)
                     run.log_artifact(Path(tmp) / f"sc_smape_{split}.npz", "eval")
                 if scores.example is not None:
-                    np.savez_compressed(Path(tmp) / f"prediction_{split}.npz",
-                                        steps=scores.example["steps"], true=scores.example["true"],
-                                        pred=scores.example["pred"], targets=np.array(targets))
+                    np.savez_compressed(
+                        Path(tmp) / f"prediction_{split}.npz",
+                        steps=scores.example["steps"],
+                        true=scores.example["true"],
+                        pred=scores.example["pred"],
+                        targets=np.array(targets),
+                    )
                     run.log_artifact(Path(tmp) / f"prediction_{split}.npz", "eval")
                     if split == ecfg.splits[-1]:
-                        fig = prediction_figure(scores.example, f"{run_name(cfg)} ({split}, first experiment)",
-                                                ecfg.figure_seconds)
+                        fig = prediction_figure(
+                            scores.example,
+                            f"{run_name(cfg)} ({split}, first experiment)",
+                            ecfg.figure_seconds,
+                        )
                         run.log_figure(fig, f"eval/prediction_{split}.png")
             run.log_metrics(final)
         return {"status": "finished", "run_id": run.run_id, "metrics": final}
-
-
-def describe_failure(err: BaseException) -> str:
-    return "".join(traceback.format_exception_only(type(err), err)).strip()

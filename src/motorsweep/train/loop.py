@@ -32,6 +32,7 @@ class TrainResult:
     epochs_run: int
     stopped: str  # "epochs" | "early_stopping"
     history: list[dict] = field(default_factory=list)
+    first_batch_at: float | None = None  # time.time() when the first training batch was in hand
 
 
 def pick_device(spec: str = "auto") -> torch.device:
@@ -60,10 +61,11 @@ def batches(ds: Dataset, indices: torch.Tensor, batch_size: int, num_workers: in
     """
     if hasattr(ds, "batch"):
         for k in range(0, len(indices), batch_size):
-            yield ds.batch(indices[k:k + batch_size])
+            yield ds.batch(indices[k : k + batch_size])
     else:
-        yield from DataLoader(torch.utils.data.Subset(ds, indices.tolist()), batch_size=batch_size,
-                              num_workers=num_workers)
+        yield from DataLoader(
+            torch.utils.data.Subset(ds, indices.tolist()), batch_size=batch_size, num_workers=num_workers
+        )
 
 
 def n_batches(n: int, batch_size: int) -> int:
@@ -74,8 +76,9 @@ def make_optimizer(model: torch.nn.Module, cfg: TrainerConfig) -> torch.optim.Op
     if cfg.optimizer == "adam":
         return torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     if cfg.optimizer == "sgd":
-        return torch.optim.SGD(model.parameters(), lr=cfg.lr, momentum=cfg.momentum,
-                               weight_decay=cfg.weight_decay)
+        return torch.optim.SGD(
+            model.parameters(), lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay
+        )
     raise ValueError(f"trainer.optimizer={cfg.optimizer!r}: use adam or sgd")
 
 
@@ -103,9 +106,18 @@ def mean_loss(model, loss_fn, loader, device, amp: bool) -> float:
     return total / max(n, 1)
 
 
-def fit(model: torch.nn.Module, loss_fn: Callable, train_ds: Dataset, val_ds: Dataset, cfg: TrainerConfig,
-        device: torch.device, seed: int, on_epoch: Callable[[dict], None] | None = None,
-        nan_at_step: int | None = None, log: Callable[[str], None] = print) -> TrainResult:
+def fit(
+    model: torch.nn.Module,
+    loss_fn: Callable,
+    train_ds: Dataset,
+    val_ds: Dataset,
+    cfg: TrainerConfig,
+    device: torch.device,
+    seed: int,
+    on_epoch: Callable[[dict], None] | None = None,
+    nan_at_step: int | None = None,
+    log: Callable[[str], None] = print,
+) -> TrainResult:
     """Train `model` with early stopping on the validation loss; return the best weights.
 
     train_ds / val_ds yield (x (C_in, W), y (C_out, W)). An epoch is `cfg.windows_per_epoch` windows drawn
@@ -125,16 +137,20 @@ def fit(model: torch.nn.Module, loss_fn: Callable, train_ds: Dataset, val_ds: Da
     best_state, best_epoch, best_val = copy.deepcopy(model.state_dict()), 0, math.inf
     history: list[dict] = []
     step, bad_epochs, stopped = 0, 0, "epochs"
+    first_batch_at = None
 
     for epoch in range(1, cfg.epochs + 1):
         model.train()
         t0 = time.perf_counter()
         total, seen = 0.0, 0
         order = torch.randperm(len(train_ds), generator=gen)[:n_train]  # a fresh subset every epoch
-        with Progress(n_batches(n_train, cfg.batch_size), f"epoch {epoch}/{cfg.epochs}",
-                      enabled=cfg.progress) as bar:
+        with Progress(
+            n_batches(n_train, cfg.batch_size), f"epoch {epoch}/{cfg.epochs}", enabled=cfg.progress
+        ) as bar:
             for x, y in batches(train_ds, order, cfg.batch_size):
                 x, y = x.to(device, non_blocking=True), y.to(device, non_blocking=True)
+                if first_batch_at is None:
+                    first_batch_at = time.time()
                 with _autocast(device, cfg.amp):
                     loss = loss_fn(model(x).float(), y)
                 step += 1
@@ -151,12 +167,20 @@ def fit(model: torch.nn.Module, loss_fn: Callable, train_ds: Dataset, val_ds: Da
                 seen += len(x)
                 bar.update(1, extra=f"loss {total / seen:.4g}")
         train_time = time.perf_counter() - t0
-        val_loss = mean_loss(model, loss_fn, batches(val_ds, val_idx, max(cfg.batch_size, 1024)), device, cfg.amp)
+        val_loss = mean_loss(
+            model, loss_fn, batches(val_ds, val_idx, max(cfg.batch_size, 1024)), device, cfg.amp
+        )
         if not math.isfinite(val_loss):
             raise NonFiniteLoss(f"validation loss is {val_loss} at epoch {epoch}")
         lr = opt.param_groups[0]["lr"]
-        record = {"epoch": epoch, "train/loss": total / max(seen, 1), "val/loss": val_loss, "lr": lr,
-                  "throughput": seen / max(train_time, 1e-9), "epoch_time_s": time.perf_counter() - t0}
+        record = {
+            "epoch": epoch,
+            "train/loss": total / max(seen, 1),
+            "val/loss": val_loss,
+            "lr": lr,
+            "throughput": seen / max(train_time, 1e-9),
+            "epoch_time_s": time.perf_counter() - t0,
+        }
         history.append(record)
         improved = val_loss < best_val
         if improved:
@@ -164,9 +188,11 @@ def fit(model: torch.nn.Module, loss_fn: Callable, train_ds: Dataset, val_ds: Da
             best_state = copy.deepcopy(model.state_dict())
         else:
             bad_epochs += 1
-        log(f"epoch {epoch}/{cfg.epochs}  train {record['train/loss']:.5g}  val {val_loss:.5g}"
+        log(
+            f"epoch {epoch}/{cfg.epochs}  train {record['train/loss']:.5g}  val {val_loss:.5g}"
             f"{' *' if improved else '  '}  lr {lr:.2e}  {record['throughput']:,.0f} win/s"
-            f"  {record['epoch_time_s']:.1f}s")
+            f"  {record['epoch_time_s']:.1f}s"
+        )
         if on_epoch is not None:
             on_epoch(record)
         if isinstance(schedule, torch.optim.lr_scheduler.ReduceLROnPlateau):
@@ -178,4 +204,4 @@ def fit(model: torch.nn.Module, loss_fn: Callable, train_ds: Dataset, val_ds: Da
             break
 
     model.load_state_dict(best_state)
-    return TrainResult(best_state, best_epoch, best_val, len(history), stopped, history)
+    return TrainResult(best_state, best_epoch, best_val, len(history), stopped, history, first_batch_at)
