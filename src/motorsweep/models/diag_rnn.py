@@ -66,8 +66,8 @@ class _DiagBiRecurrence(torch.autograd.Function):
     def backward(ctx, grad_h):
         x, h, w, u, b = ctx.saved_tensors
         n_steps, last = h.shape[1], h.shape[1] - 1
-        dz = grad_h.contiguous().clone()  # (B, L, 2, C), becomes dLoss/dz_t in place
-        dtanh = torch.addcmul(torch.ones_like(h), h, h, value=-1.0)
+        dz = torch.empty_like(h).copy_(grad_h)  # (B, L, 2, C), becomes dLoss/dz_t in place
+        dtanh = torch.addcmul(h.new_ones(()), h, h, value=-1.0)  # 1 - h^2 in one pass
         dzf, dzb = dz[:, :, 0].unbind(1), dz[:, :, 1].unbind(1)
         gf, gb = dtanh[:, :, 0].unbind(1), dtanh[:, :, 1].unbind(1)
         uf, ub = _per_direction(u, 0), _per_direction(u, 1)
@@ -87,7 +87,8 @@ class _DiagBiRecurrence(torch.autograd.Function):
         xd = x.unsqueeze(2)
         dx = dw = du = db = None
         if ctx.needs_input_grad[0]:
-            dx = (dz * w).sum(2) if w.dim() == 2 else dz.sum(2) * w
+            # x feeds both directions
+            dx = torch.addcmul(dz[:, :, 0] * w[0], dz[:, :, 1], w[1]) if w.dim() == 2 else (dz[:, :, 0] + dz[:, :, 1]) * w
         if ctx.needs_input_grad[1]:
             dw = reduce(dz * xd, w)
         if ctx.needs_input_grad[2]:
