@@ -74,7 +74,10 @@ def main() -> None:
     nets = {
         "encdec_diag_birnn_skip (fast diagonal)": {"name": "encdec_diag_birnn_skip"},
         "encdec_birnn_skip (nn.RNN)": {"name": "encdec_birnn_skip"},
-        "encdec_diag_birnn_skip (step-by-step diagonal)": {"name": "encdec_diag_birnn_skip", "diag_impl": "reference"},
+        "encdec_diag_birnn_skip (step-by-step diagonal)": {
+            "name": "encdec_diag_birnn_skip",
+            "diag_impl": "reference",
+        },
     }
     models = {name: build_model(cfg, args.window).to(device) for name, cfg in nets.items()}
     t = interleaved_medians({n: (lambda m=m: train_step(m, x)) for n, m in models.items()}, args.reps, device)
@@ -95,7 +98,7 @@ def main() -> None:
     rnns = {impl: [DiagBiRNN(f.shape[1], impl=impl).to(device) for f in feats] for impl in DiagBiRNN.IMPLS}
 
     def skips(impl: str) -> None:
-        sum(m(f).square().mean() for m, f in zip(rnns[impl], feats)).backward()
+        sum(m(f).square().mean() for m, f in zip(rnns[impl], feats, strict=True)).backward()
 
     t = interleaved_medians({impl: (lambda i=impl: skips(i)) for impl in rnns}, args.reps, device)
     shapes = ", ".join(f"{f.shape[1]}x{f.shape[2]}" for f in feats)
@@ -107,7 +110,10 @@ def main() -> None:
     # 3. throughput of every model, for planning sweeps
     if args.skip_throughput:
         return
-    print(f"\nforward+backward throughput, batch {args.batch}, W={args.window} (median of {args.throughput_reps}):")
+    print(
+        f"\nforward+backward throughput, batch {args.batch}, W={args.window} "
+        f"(median of {args.throughput_reps}):"
+    )
     for key in MODELS:
         model = build_model({"name": key}, args.window).to(device)
         sec = interleaved_medians({key: lambda m=model: train_step(m, x)}, args.throughput_reps, device)[key]

@@ -12,7 +12,9 @@ CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device"
 
 def params(shape, dtype=torch.float64, device="cpu", scale=0.5, seed=0):
     g = torch.Generator().manual_seed(seed)
-    return [(torch.randn(shape, generator=g, dtype=dtype) * scale).to(device).requires_grad_() for _ in range(3)]
+    return [
+        (torch.randn(shape, generator=g, dtype=dtype) * scale).to(device).requires_grad_() for _ in range(3)
+    ]
 
 
 @pytest.mark.parametrize("shared", [True, False])
@@ -35,7 +37,7 @@ def test_matches_reference_float32_at_realistic_size(shared):
     x = torch.randn(16, channels, length, requires_grad=True)
     w, u, b = params((channels,) if shared else (2, channels), dtype=torch.float32, scale=0.3)
     fast, ref = grads(diag_birnn, x, w, u, b), grads(diag_birnn_reference, x, w, u, b)
-    for name, a, r in zip(("h", "dx", "dw", "du", "db"), fast, ref):
+    for name, a, r in zip(("h", "dx", "dw", "du", "db"), fast, ref, strict=True):
         assert a.shape == r.shape, name
         # reductions over 16 x 91 terms differ in summation order only
         torch.testing.assert_close(a, r, rtol=1e-4, atol=1e-4, msg=name)
@@ -73,7 +75,7 @@ def test_whole_network_fast_equals_step_by_step():
     torch.testing.assert_close(out_fast, out_slow)
     out_fast.square().sum().backward()
     out_slow.square().sum().backward()
-    for (name, p), q in zip(fast.named_parameters(), slow.parameters()):
+    for (name, p), q in zip(fast.named_parameters(), slow.parameters(), strict=True):
         torch.testing.assert_close(p.grad, q.grad, rtol=1e-4, atol=1e-5, msg=name)
 
 
@@ -83,7 +85,7 @@ def test_matches_reference_on_cuda(shared):
     x = torch.randn(8, 32, 40, device="cuda", requires_grad=True)
     w, u, b = params((32,) if shared else (2, 32), dtype=torch.float32, device="cuda", scale=0.3)
     fast, ref = grads(diag_birnn, x, w, u, b), grads(diag_birnn_reference, x, w, u, b)
-    for a, r in zip(fast, ref):
+    for a, r in zip(fast, ref, strict=True):
         assert a.device.type == "cuda"
         torch.testing.assert_close(a, r, rtol=1e-4, atol=1e-4)
 

@@ -141,7 +141,9 @@ def test_yaml_mirrors_the_dataclass(key):
 
 
 def test_families_and_labels():
-    assert [family(k) for k in MODELS] == ["ffnn"] * 2 + ["rnn"] * 2 + ["lstm"] * 2 + ["cnn"] * 2 + ["encdec"] * 6
+    assert [family(k) for k in MODELS] == ["ffnn"] * 2 + ["rnn"] * 2 + ["lstm"] * 2 + ["cnn"] * 2 + [
+        "encdec"
+    ] * 6
     assert label("ffnn_shallow") == "Shallow Feed-Forward"
     assert label("encdec_diag_birnn_skip") == "DiagBiRNN-Skip"
     assert len({label(k) for k in MODELS}) == 14

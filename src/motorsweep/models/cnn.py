@@ -55,7 +55,9 @@ class ConvNet(nn.Module):
     ):
         super().__init__()
         if window < min_conv_window(kernels, strides):
-            raise ValueError(f"ConvNet needs a window of at least {min_conv_window(kernels, strides)}, got {window}")
+            raise ValueError(
+                f"ConvNet needs a window of at least {min_conv_window(kernels, strides)}, got {window}"
+            )
         self.window, self.in_channels, self.out_channels = window, in_channels, out_channels
         self.convs = conv_stack(in_channels, channels, kernels, strides)
         layers: list[nn.Module] = [nn.Flatten()]

@@ -40,7 +40,8 @@ def _spec(m: nn.Module) -> str:
             text += f", {m.nonlinearity}"
         return text + (", bidirectional" if m.bidirectional else "")
     if isinstance(m, DiagBiRNN):
-        return f"{m.channels}→{m.channels}, diagonal, bidirectional, {'shared' if m.shared else 'per-direction'} w,u,b"
+        weights = "shared" if m.shared else "per-direction"
+        return f"{m.channels}→{m.channels}, diagonal, bidirectional, {weights} w,u,b"
     return ""
 
 
@@ -54,7 +55,8 @@ def describe(model: nn.Module, window: int | None = None) -> list[dict]:
     Each row: {"module": qualified name, "layer": kind (Linear, Conv, ConvTranspose, RNN, LSTM,
     DiagBiRNN), "size": e.g. "3→32, k=10, s=1", "then": activations/dropout applied right after (e.g.
     "ReLU", "" for a linear output), "output": output shape without the batch, e.g. "32×91",
-    "params": parameter count, "count": layers the row stands for (num_layers of a stacked RNN)}. `window` defaults to the model's own `.window`.
+    "params": parameter count, "count": layers the row stands for (num_layers of a stacked RNN)}.
+    `window` defaults to the model's own `.window`.
     """
     window = window or getattr(model, "window", None) or 100
     param = next(model.parameters())
@@ -82,7 +84,9 @@ def describe(model: nn.Module, window: int | None = None) -> list[dict]:
             }
         )
 
-    handles = [m.register_forward_hook(hook) for m in model.modules() if type(m) in _KINDS or isinstance(m, _FOLDED)]
+    handles = [
+        m.register_forward_hook(hook) for m in model.modules() if type(m) in _KINDS or isinstance(m, _FOLDED)
+    ]
     was_training = model.training
     try:
         model.eval()

@@ -65,7 +65,7 @@ class _DiagBiRecurrence(torch.autograd.Function):
     @once_differentiable
     def backward(ctx, grad_h):
         x, h, w, u, b = ctx.saved_tensors
-        n_steps, last = h.shape[1], h.shape[1] - 1
+        last = h.shape[1] - 1
         dz = torch.empty_like(h).copy_(grad_h)  # (B, L, 2, C), becomes dLoss/dz_t in place
         dtanh = torch.addcmul(h.new_ones(()), h, h, value=-1.0)  # 1 - h^2 in one pass
         dzf, dzb = dz[:, :, 0].unbind(1), dz[:, :, 1].unbind(1)
@@ -80,7 +80,7 @@ class _DiagBiRecurrence(torch.autograd.Function):
             dzb[s].addcmul_(ub, dzb[s - 1]).mul_(gb[s])
 
         def reduce(g: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
-            """(B, L, 2, C) -> the shape of parameter p: sum over batch and time (and directions if shared)."""
+            """(B, L, 2, C) -> the shape of p: summed over batch and time (and directions if shared)."""
             g = g.sum((0, 1))
             return g.sum(0) if p.dim() == 1 else g
 
@@ -88,7 +88,11 @@ class _DiagBiRecurrence(torch.autograd.Function):
         dx = dw = du = db = None
         if ctx.needs_input_grad[0]:
             # x feeds both directions
-            dx = torch.addcmul(dz[:, :, 0] * w[0], dz[:, :, 1], w[1]) if w.dim() == 2 else (dz[:, :, 0] + dz[:, :, 1]) * w
+            dx = (
+                torch.addcmul(dz[:, :, 0] * w[0], dz[:, :, 1], w[1])
+                if w.dim() == 2
+                else (dz[:, :, 0] + dz[:, :, 1]) * w
+            )
         if ctx.needs_input_grad[1]:
             dw = reduce(dz * xd, w)
         if ctx.needs_input_grad[2]:

@@ -95,7 +95,9 @@ class EncoderDecoder(nn.Module):
             c_out = channels[k - 1] if k > 0 else out_channels
             # output_padding recovers the lengths that a strided conv's floor division dropped
             pad = lengths[k] - ((lengths[k + 1] - 1) * strides[k] + kernels[k])
-            deconv = nn.ConvTranspose1d(c_prev + extra[k], c_out, kernels[k], stride=strides[k], output_padding=pad)
+            deconv = nn.ConvTranspose1d(
+                c_prev + extra[k], c_out, kernels[k], stride=strides[k], output_padding=pad
+            )
             self.decoder.append(nn.Sequential(deconv, nn.ReLU()) if k > 0 else deconv)
             c_prev = c_out
 
@@ -103,7 +105,8 @@ class EncoderDecoder(nn.Module):
         """x: (B, C_in, W) -> (B, C_out, W)."""
         if x.shape[1] != self.in_channels or x.shape[2] < self.min_window:
             raise ValueError(
-                f"EncoderDecoder expects (B, {self.in_channels}, W >= {self.min_window}), got {tuple(x.shape)}"
+                f"EncoderDecoder expects (B, {self.in_channels}, W >= {self.min_window}), "
+                f"got {tuple(x.shape)}"
             )
         if self.fixed_length and x.shape[2] != self.window:
             raise ValueError(f"this strided EncoderDecoder was built for W = {self.window}, got {x.shape[2]}")

@@ -1,4 +1,4 @@
-"""Feed-forward benchmark (SPEC section 5, `ffnn_shallow` / `ffnn_deep`): a window in, its middle value out."""
+"""Feed-forward benchmark (SPEC section 5, `ffnn_shallow`, `ffnn_deep`): a window in, its middle value out."""
 
 from __future__ import annotations
 
@@ -43,7 +43,8 @@ class FeedForward(nn.Module):
         """x: (B, C_in, W) -> (B, C_out)."""
         if x.shape[1:] != (self.in_channels, self.window):
             raise ValueError(
-                f"FeedForward was built for inputs (B, {self.in_channels}, {self.window}), got {tuple(x.shape)}"
+                f"FeedForward was built for inputs (B, {self.in_channels}, {self.window}), "
+                f"got {tuple(x.shape)}"
             )
         # (B, C, W) contiguous flattens channel-major: all of channel 0's window, then channel 1's, ...
         return self.net(x.reshape(x.shape[0], -1))

@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, List
+from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
@@ -38,7 +38,9 @@ def _list(*values: int):
 def _check_lengths(cfg: Any, *names: str) -> None:
     sizes = {n: len(getattr(cfg, n)) for n in names}
     if len(set(sizes.values())) != 1 or 0 in sizes.values():
-        raise ModelConfigError(f"{cfg.name}: {', '.join(names)} must be non-empty and of equal length, got {sizes}")
+        raise ModelConfigError(
+            f"{cfg.name}: {', '.join(names)} must be non-empty and of equal length, got {sizes}"
+        )
 
 
 # ---- per-family configs (defaults = the shallow paper model) and per-key defaults -------------------------
@@ -47,15 +49,15 @@ def _check_lengths(cfg: Any, *names: str) -> None:
 @dataclass
 class FFNNConfig:
     name: str = "ffnn_shallow"
-    hidden: List[int] = _list(1024, 512, 256)  # units per hidden layer
+    hidden: list[int] = _list(1024, 512, 256)  # units per hidden layer
     dropout: float = 0.5
-    dropout_after: List[int] = _list(1)  # 0-based hidden layers followed by dropout
+    dropout_after: list[int] = _list(1)  # 0-based hidden layers followed by dropout
 
 
 @dataclass
 class FFNNDeepConfig(FFNNConfig):
     name: str = "ffnn_deep"
-    hidden: List[int] = _list(1024, 512, 256, 128)
+    hidden: list[int] = _list(1024, 512, 256, 128)
 
 
 @dataclass
@@ -64,12 +66,14 @@ class RNNConfig:
     hidden_size: int = 32
     num_layers: int = 1
     nonlinearity: str = "relu"  # nn.RNN's: relu or tanh
-    head: List[int] = _list(256)  # per-step hidden layers after the recurrence
+    head: list[int] = _list(256)  # per-step hidden layers after the recurrence
     dropout: float = 0.0  # between stacked recurrent layers
 
     def __post_init__(self):
         if self.nonlinearity not in ("relu", "tanh"):
-            raise ModelConfigError(f"{self.name}: nonlinearity must be relu or tanh, got {self.nonlinearity!r}")
+            raise ModelConfigError(
+                f"{self.name}: nonlinearity must be relu or tanh, got {self.nonlinearity!r}"
+            )
 
 
 @dataclass
@@ -83,7 +87,7 @@ class LSTMConfig:
     name: str = "lstm_shallow"
     hidden_size: int = 32
     num_layers: int = 1
-    head: List[int] = _list(256)
+    head: list[int] = _list(256)
     dropout: float = 0.0
 
 
@@ -96,10 +100,10 @@ class LSTMDeepConfig(LSTMConfig):
 @dataclass
 class CNNConfig:
     name: str = "cnn_shallow"
-    channels: List[int] = _list(64, 128, 256)
-    kernels: List[int] = _list(10, 7, 5)
-    strides: List[int] = _list(3, 2, 1)
-    head: List[int] = _list(128)  # hidden layers after the flatten
+    channels: list[int] = _list(64, 128, 256)
+    kernels: list[int] = _list(10, 7, 5)
+    strides: list[int] = _list(3, 2, 1)
+    head: list[int] = _list(128)  # hidden layers after the flatten
     dropout: float = 0.0  # after each head layer
 
     def __post_init__(self):
@@ -109,17 +113,17 @@ class CNNConfig:
 @dataclass
 class CNNDeepConfig(CNNConfig):
     name: str = "cnn_deep"
-    channels: List[int] = _list(64, 128, 256, 256)
-    kernels: List[int] = _list(10, 7, 5, 3)
-    strides: List[int] = _list(3, 2, 1, 1)
+    channels: list[int] = _list(64, 128, 256, 256)
+    kernels: list[int] = _list(10, 7, 5, 3)
+    strides: list[int] = _list(3, 2, 1, 1)
 
 
 @dataclass
 class EncDecConfig:
     name: str = "encdec_shallow"
-    channels: List[int] = _list(32, 64, 128, 256)  # encoder; the decoder mirrors it
-    kernels: List[int] = _list(10, 7, 5, 3)
-    strides: List[int] = _list(1, 1, 1, 1)
+    channels: list[int] = _list(32, 64, 128, 256)  # encoder; the decoder mirrors it
+    kernels: list[int] = _list(10, 7, 5, 3)
+    strides: list[int] = _list(1, 1, 1, 1)
     skip: str = "none"  # none | plain | recurrent
     recurrence: str = "rnn"  # with skip=recurrent: rnn (nn.RNN, tanh) | diag (diagonal, bidirectional)
     bidirectional: bool = False
@@ -129,9 +133,15 @@ class EncDecConfig:
 
     def __post_init__(self):
         _check_lengths(self, "channels", "kernels", "strides")
-        for key, allowed in (("skip", SKIPS), ("recurrence", RECURRENCES), ("diag_impl", ("fast", "reference"))):
+        for key, allowed in (
+            ("skip", SKIPS),
+            ("recurrence", RECURRENCES),
+            ("diag_impl", ("fast", "reference")),
+        ):
             if getattr(self, key) not in allowed:
-                raise ModelConfigError(f"{self.name}: {key} must be one of {allowed}, got {getattr(self, key)!r}")
+                raise ModelConfigError(
+                    f"{self.name}: {key} must be one of {allowed}, got {getattr(self, key)!r}"
+                )
         if self.skip == "recurrent" and self.recurrence == "diag" and not self.bidirectional:
             raise ModelConfigError(f"{self.name}: the diagonal recurrence is bidirectional only")
 
@@ -139,9 +149,9 @@ class EncDecConfig:
 @dataclass
 class EncDecDeepConfig(EncDecConfig):
     name: str = "encdec_deep"
-    channels: List[int] = _list(32, 64, 128, 256, 512)
-    kernels: List[int] = _list(10, 7, 5, 3, 3)
-    strides: List[int] = _list(1, 1, 1, 1, 1)
+    channels: list[int] = _list(32, 64, 128, 256, 512)
+    kernels: list[int] = _list(10, 7, 5, 3, 3)
+    strides: list[int] = _list(1, 1, 1, 1, 1)
 
 
 @dataclass
@@ -229,7 +239,9 @@ _ENTRIES = [
     ModelEntry("encdec_skip", "Skip", "encdec", EncDecSkipConfig, _encdec, _conv_window),
     ModelEntry("encdec_rnn_skip", "RNN-Skip", "encdec", EncDecRNNSkipConfig, _encdec, _conv_window),
     ModelEntry("encdec_birnn_skip", "BiRNN-Skip", "encdec", EncDecBiRNNSkipConfig, _encdec, _conv_window),
-    ModelEntry("encdec_diag_birnn_skip", "DiagBiRNN-Skip", "encdec", EncDecDiagBiRNNSkipConfig, _encdec, _conv_window),
+    ModelEntry(
+        "encdec_diag_birnn_skip", "DiagBiRNN-Skip", "encdec", EncDecDiagBiRNNSkipConfig, _encdec, _conv_window
+    ),
 ]
 MODELS: dict[str, ModelEntry] = {e.key: e for e in _ENTRIES}
 
@@ -271,7 +283,9 @@ def model_config(model_cfg: Mapping | DictConfig) -> Any:
         return OmegaConf.to_object(merged)
     except OmegaConfBaseException as e:
         allowed = ", ".join(f.name for f in dataclasses.fields(entry.config))
-        raise ModelConfigError(f"model {key!r}: {e.msg if hasattr(e, 'msg') else e} (allowed keys: {allowed})") from e
+        raise ModelConfigError(
+            f"model {key!r}: {e.msg if hasattr(e, 'msg') else e} (allowed keys: {allowed})"
+        ) from e
 
 
 def min_window(model_cfg: Mapping | DictConfig) -> int:
@@ -280,7 +294,9 @@ def min_window(model_cfg: Mapping | DictConfig) -> int:
     return _entry(cfg.name).min_window(cfg)
 
 
-def build_model(model_cfg: Mapping | DictConfig, window: int, in_channels: int = 3, out_channels: int = 1) -> nn.Module:
+def build_model(
+    model_cfg: Mapping | DictConfig, window: int, in_channels: int = 3, out_channels: int = 1
+) -> nn.Module:
     """Build the model named by `model_cfg["name"]` for windows of `window` samples.
 
     The module maps (B, in_channels, window) to (B, out_channels, window) when its `.output_mode` is
