@@ -379,6 +379,22 @@ def test_real_hydra_multirun_gets_one_parent_and_child_runs(tmp_path):
     assert not list(tmp_path.glob("bad/*/.hydra"))  # no job folder
 
 
+@pytest.mark.slow
+def test_parallel_joblib_jobs_find_the_parent_the_callback_made(tmp_path):
+    # loky workers start after the callback: they inherit MOTORSWEEP_PARENT_RUN_ID and a ready store.
+    store = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    sweep_dir = tmp_path / "sweep"
+    proc = run_app(tmp_path, "x=1,2,3,4", f"tracking_uri={store}", f"hydra.sweep.dir={sweep_dir}",
+                   "hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
+    assert proc.returncode == 0, proc.stderr
+    configure(store)
+    parent = (sweep_dir / PARENT_FILE).read_text().strip()
+    rows = tracking.runs_frame("tiny", parent_run_id=parent)
+    assert sorted((r["run_name"], r["status"]) for r in rows) == [(f"x={x}", "FINISHED")
+                                                                   for x in (1, 2, 3, 4)]
+    assert MlflowClient().get_run(parent).info.status == "FINISHED"
+
+
 def test_real_hydra_multirun_with_a_raising_job_closes_parent_failed(tmp_path):
     store = f"sqlite:///{tmp_path / 'mlflow.db'}"
     sweep_dir = tmp_path / "sweep"
