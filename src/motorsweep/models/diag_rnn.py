@@ -79,29 +79,24 @@ class _DiagBiRecurrence(torch.autograd.Function):
             dzf[t].addcmul_(uf, dzf[t + 1]).mul_(gf[t])
             dzb[s].addcmul_(ub, dzb[s - 1]).mul_(gb[s])
 
-        def reduce(g: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
-            """(B, L, 2, C) -> the shape of p: summed over batch and time (and directions if shared)."""
-            g = g.sum((0, 1))
-            return g.sum(0) if p.dim() == 1 else g
-
-        xd = x.unsqueeze(2)
+        # x, w and b enter both directions alike: with shared parameters the two directions' dz add up
+        # first, which halves the work of dx, dw and db
+        dz_both = dz[:, :, 0] + dz[:, :, 1] if w.dim() == 1 or b.dim() == 1 else None  # (B, L, C)
         dx = dw = du = db = None
         if ctx.needs_input_grad[0]:
-            # x feeds both directions
-            dx = (
-                torch.addcmul(dz[:, :, 0] * w[0], dz[:, :, 1], w[1])
-                if w.dim() == 2
-                else (dz[:, :, 0] + dz[:, :, 1]) * w
-            )
+            if w.dim() == 1:
+                dx = dz_both * w
+            else:
+                dx = torch.addcmul(dz[:, :, 0] * w[0], dz[:, :, 1], w[1])
         if ctx.needs_input_grad[1]:
-            dw = reduce(dz * xd, w)
+            dw = (dz_both * x).sum((0, 1)) if w.dim() == 1 else (dz * x.unsqueeze(2)).sum((0, 1))
         if ctx.needs_input_grad[2]:
             # the previous step of the forward direction is t-1, of the backward direction t+1
             duf = (dz[:, 1:, 0] * h[:, :-1, 0]).sum((0, 1))
             dub = (dz[:, :-1, 1] * h[:, 1:, 1]).sum((0, 1))
             du = duf + dub if u.dim() == 1 else torch.stack((duf, dub))
         if ctx.needs_input_grad[3]:
-            db = reduce(dz, b)
+            db = dz_both.sum((0, 1)) if b.dim() == 1 else dz.sum((0, 1))
         return dx, dw, du, db
 
 
