@@ -8,9 +8,13 @@ TORCH_SPEC ?= torch==2.13.0
 EXTRAS ?= dev,launchers,parquet
 S ?= benchmarks
 ARGS ?=
+# SCALE=paper runs a sweep on the 100-h dataset with full training (a GPU machine); cpu is the default.
+SCALE ?= cpu
+SCALE_ARGS := $(if $(filter paper,$(SCALE)),dataset=sim trainer=paper,)
+SWEEPS := benchmarks encdec loss
 
 .DEFAULT_GOAL := help
-.PHONY: help install demo test test-slow test-all bench data plot ui sweep tables reproduce lint clean
+.PHONY: help install demo test test-slow test-all bench data plot ui sweep sweeps tables reproduce lint clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -24,10 +28,12 @@ $(VENV)/.installed: pyproject.toml
 
 install: $(VENV)/.installed ## create .venv and install torch (CPU) + motorsweep with its extras
 
-demo: install ## the main job on the small embedded default (tiny dataset): data, summary, figure
+demo: install ## the main job at the small scale: tiny dataset, a sweep of all 14 variants, tables and figures
 	$(PY) -m motorsweep.data generate dataset=tiny
 	$(PY) -m motorsweep.data info dataset=tiny
 	$(PY) -m motorsweep.data plot dataset=tiny
+	$(PY) -m motorsweep +sweep=demo $(ARGS)
+	$(PY) -m motorsweep.report --sweep demo
 
 test: install ## the default test suite (under 10 minutes on 2 cores)
 	$(PY) -m pytest -q $(ARGS)
@@ -51,6 +57,18 @@ ui: install ## MLflow UI on 127.0.0.1:5000 against the store under the root
 	$(VENV)/bin/mlflow ui --host 127.0.0.1 --port 5000 \
 	  --backend-store-uri sqlite:///$${MOTORSWEEP_HOME:-$$PWD}/mlflow.db \
 	  --default-artifact-root $${MOTORSWEEP_HOME:-$$PWD}/mlartifacts
+
+sweep: install ## run one sweep of the study: make sweep S=benchmarks|encdec|loss|demo [SCALE=paper] [ARGS=seed=0,1,2]
+	$(PY) -m motorsweep +sweep=$(S) $(SCALE_ARGS) $(ARGS)
+
+tables: install ## rebuild the paper's tables and figures from the MLflow runs into reports/
+	$(PY) -m motorsweep.report $(ARGS)
+
+reproduce: install ## the CPU scale of every sweep of the study, then the tables (SCALE=paper for the full one)
+	@set -e; start=$$(date +%s); \
+	for s in $(SWEEPS); do $(MAKE) --no-print-directory sweep S=$$s SCALE=$(SCALE); done; \
+	$(MAKE) --no-print-directory tables; \
+	echo "reproduce ($(SCALE) scale): $$(( $$(date +%s) - start )) s"
 
 lint: install ## ruff over src and tests
 	$(VENV)/bin/ruff check src tests bench

@@ -263,3 +263,46 @@ def test_bad_overrides_give_clear_errors(home, store, override, message):
     proc = run_cli([override, f"mlflow.tracking_uri={store}", *FAST], home, check=False)
     assert proc.returncode != 0
     assert message in proc.stderr + proc.stdout
+
+
+def test_submitit_launcher_path_runs_jobs_under_one_parent(home, store):
+    # submitit_local: the same code path as submitit_slurm, with jobs as local processes
+    run_cli(
+        [
+            "-m",
+            "hydra/launcher=local_submitit",
+            "model=ffnn_shallow",
+            "window=20,30",
+            f"mlflow.tracking_uri={store}",
+            *FAST,
+        ],
+        home,
+    )
+    client = MlflowClient(store)
+    exp = client.get_experiment_by_name("motorsweep")
+    runs = client.search_runs([exp.experiment_id])
+    parents = [r for r in runs if r.data.tags.get("motorsweep.kind") == "parent"]
+    children = [r for r in runs if r.data.tags.get("motorsweep.kind") != "parent"]
+    assert len(parents) == 1 and sorted(r.info.status for r in children) == ["FINISHED", "FINISHED"]
+    assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parents[0].info.run_id}
+
+
+def test_sweep_files_compose_and_command_line_overrides_win():
+    config.register()
+    with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
+        for name in ("benchmarks", "encdec", "loss", "demo"):
+            cfg = compose("config", overrides=[f"+sweep={name}"], return_hydra_config=True)
+            assert cfg.sweep == name and cfg.hydra.mode.name == "MULTIRUN"
+            assert set(cfg.hydra.sweeper.params) >= {"window", "target", "seed"}
+        cfg = compose("config", overrides=["+sweep=benchmarks", "dataset=sim", "trainer=paper"])
+        assert cfg.dataset.name == "sim" and cfg.trainer.epochs == 100
+
+
+def test_a_window_the_model_does_not_accept_is_not_applicable_in_a_sweep(home, store):
+    from motorsweep.train.job import run_job
+
+    cfg = compose_run(["model=cnn_shallow", "window=5", f"mlflow.tracking_uri={store}", *FAST])
+    with pytest.raises(ValueError, match="cnn_shallow needs window >= "):
+        run_job(cfg)
+    cfg["skip_unsupported_window"] = True
+    assert run_job(cfg)["status"] == "not_applicable"

@@ -82,6 +82,9 @@ class RunConfig:
     init_from: Optional[str] = None  # MLflow run id: start from (or, in evaluate mode, score) its weights
     force: bool = False  # rerun even when a finished run with the same configuration hash exists
     sweep: Any = None  # name of the sweep file that set this run up (sweeps/NAME.yaml), if any
+    # A sweep over windows x models: jobs whose window the model does not accept end as
+    # "not applicable" (no run logged) instead of failing the sweep.
+    skip_unsupported_window: bool = False
 
 
 def register() -> None:
@@ -91,6 +94,7 @@ def register() -> None:
 # Keys that do not change a run's numbers: they stay out of its configuration hash, so moving a sweep to
 # another machine, store or launcher still finds its finished runs.
 _UNSHAPING = (
+    "skip_unsupported_window",
     "mlflow",
     "force",
     "sweep",

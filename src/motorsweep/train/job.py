@@ -88,8 +88,12 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
     """Train (or evaluate) one configuration and log it to MLflow.
 
     cfg: the resolved run configuration (see motorsweep.config.RunConfig). Returns
-    {"status": "finished" | "skipped" | "failed", "run_id", "metrics", "reason"}.
+    {"status": "finished" | "skipped" | "failed" | "not_applicable", "run_id", "metrics", "reason"}.
     """
+    smallest = min_window(cfg["model"])
+    if cfg.get("skip_unsupported_window") and cfg["window"] < smallest:
+        log(f"not applicable: {run_name(cfg)} ({cfg['model']['name']} needs window >= {smallest})")
+        return {"status": "not_applicable", "run_id": None, "metrics": {}}
     check(cfg)
     tcfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainerConfig), cfg["trainer"]))
     ecfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(EvalConfig), cfg["eval"]))
