@@ -16,9 +16,21 @@ Time structure, per control period Ts (4 kHz), at t_k:
   3. every `per_log` periods one row of the output is written (average or sample, see simulate.py).
 
 Parameter vectors (built by simulate.py; the index constants are the contract):
-    plant (n, N_PLANT): per experiment, the motor that is simulated (layout in plant.py).
+    plant (n, N_PLANT): per experiment, the motor that is simulated (layout in plant.py), with its
+                        optional effects (dead-time, thermal drift; all zero = off, see below).
     ctrl  (N_CTRL,):    the drive's gains and limits, from the nominal motor (layout in controller.py).
     run   (N_RUN,):     load smoothing and clipping, RK4 steps per period, logging (below).
+    aux   (n, n_log or 0, N_AUX): optional per-row extras (frame angle, winding temperature, Rs, Rr).
+
+Plant effects (params.PlantEffects), both off by default, so the numbers of the plain simulator do not
+change when they are off:
+  * dead-time: the plant gets the commanded voltage plus, per phase, -U_dt tanh(i_x / I_band) (the
+    inverter's dead-time error, a smoothed sign of the phase current), transformed to the drive's dq
+    frame with the frame angle at the middle of the period and held over it, like the voltage. The
+    currents are those at t_k. The logged u_d, u_q stay the command.
+  * thermal drift: one lumped winding temperature T, tau dT/dt = T_amb + R_th P_cu - T (P_cu: stator +
+    rotor copper losses at the period's end, explicit Euler per period, tau >> Ts), and
+    Rs, Rr = R(T_ref) (1 + alpha (T - T_ref)) updated every period.
 """
 
 from __future__ import annotations
@@ -30,9 +42,12 @@ import numpy as np
 
 from .controller import C_PSI_REF, C_TS, N_STATE, control_step, init_state
 from .plant import (
+    P_ALPHA,
     P_BV,
     P_C2,
     P_C3,
+    P_DT_I,
+    P_DT_U,
     P_J,
     P_K1,
     P_K2,
@@ -43,8 +58,14 @@ from .plant import (
     P_NP,
     P_RR,
     P_RS,
+    P_RTH,
     P_SAT,
+    P_TAMB,
+    P_TAU_TH,
     P_TC,
+    P_TH,
+    P_T0,
+    P_TREF,
     mag_current,
     magnetic_energy,
     rk4_linear,
@@ -59,6 +80,11 @@ N_RUN = 5
 # channel columns of the output (motorsweep.signals.CHANNELS order)
 U_D, U_Q, I_D, I_Q, OMEGA_R, OMEGA_S, TORQUE, SPEED_REF, LOAD_REF = range(9)
 N_CH = 9
+
+# aux columns: drive's frame angle (rad, in [0, 2 pi), integral of omega_s from 0 at t = 0), winding
+# temperature (degC), plant Rs and Rr (ohm); instantaneous values at the end of each log interval
+A_THETA, A_TEMP, A_RS, A_RR = range(4)
+N_AUX = 4
 
 # energy diagnostics (J), per experiment: input, copper loss, electromagnetic-to-mechanical,
 # magnetic energy at start and end, load + friction work, kinetic energy at start and end.
@@ -82,11 +108,34 @@ def _knot_value(tk, vk, ptr, t):
 
 
 @numba.njit(cache=True)
-def simulate_one(plant, ctrl, run, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
-    """One experiment: fill `out` (n_log, N_CH) float32 and, if with_diag, `diag` (N_DIAG,) float64."""
+def simulate_one(plant, ctrl, run, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag, aux):
+    """One experiment: fill `out` (n_log, N_CH) float32, if with_diag `diag` (N_DIAG,) float64, and
+    `aux` (n_log, N_AUX) float64 unless it has no rows."""
     # --- plant constants (the simulated motor) ---
     rs = plant[P_RS]
     rr = plant[P_RR]
+    # thermal drift (off: rs, rr stay as given); R(T_ref) kept to rescale from
+    thermal = plant[P_TH] > 0.5
+    rs_ref = rs
+    rr_ref = rr
+    alpha = plant[P_ALPHA]
+    t_ref = plant[P_TREF]
+    temp = plant[P_T0]
+    t_amb = plant[P_TAMB]
+    r_th = plant[P_RTH]
+    inv_tau_th = 1.0 / plant[P_TAU_TH] if thermal else 0.0
+    if thermal:
+        fr = 1.0 + alpha * (temp - t_ref)
+        rs = rs_ref * fr
+        rr = rr_ref * fr
+    dt_u = plant[P_DT_U]  # dead-time voltage, V (0: off)
+    dead = dt_u > 0.0
+    inv_dt_i = 1.0 / plant[P_DT_I] if dead else 0.0
+    has_aux = aux.shape[0] > 0
+    theta = 0.0  # the drive's frame angle, rad
+    two_pi = 2.0 * math.pi
+    sq3_2 = 0.5 * math.sqrt(3.0)
+    inv_sq3 = 1.0 / math.sqrt(3.0)
     lm = plant[P_LM]
     lss = plant[P_LSS]
     lsr = plant[P_LSR]
@@ -197,15 +246,32 @@ def simulate_one(plant, ctrl, run, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag)
 
             t_clip = load_clip * t_lim if load_clip > 0.0 else 1e300
 
+            # the voltage the plant gets: the command, plus the dead-time error when that is on
+            u_pd = u_d_app
+            u_pq = u_q_app
+            if dead:
+                th = theta + 0.5 * w_s * ts
+                c_th = math.cos(th)
+                s_th = math.sin(th)
+                i_al = i_d * c_th - i_q * s_th
+                i_be = i_d * s_th + i_q * c_th
+                e_a = -dt_u * math.tanh(i_al * inv_dt_i)
+                e_b = -dt_u * math.tanh((-0.5 * i_al + sq3_2 * i_be) * inv_dt_i)
+                e_c = -dt_u * math.tanh((-0.5 * i_al - sq3_2 * i_be) * inv_dt_i)
+                e_al = (2.0 / 3.0) * (e_a - 0.5 * (e_b + e_c))  # amplitude-invariant Clarke
+                e_be = (e_b - e_c) * inv_sq3
+                u_pd += e_al * c_th + e_be * s_th
+                u_pq += -e_al * s_th + e_be * c_th
+
             # ===== plant over [t_k, t_k+1]: RK4 with the held voltage u_app and frame speed w_s =====
             if with_diag:
                 # u and the load change at t_k: the trapezoid's left end uses this period's values
-                p_in_prev = 1.5 * (u_d_app * i_d + u_q_app * i_q)
-                u_abs = math.sqrt(u_d_app * u_d_app + u_q_app * u_q_app)
+                p_in_prev = 1.5 * (u_pd * i_d + u_pq * i_q)
+                u_abs = math.sqrt(u_pd * u_pd + u_pq * u_pq)
                 if u_abs > diag[D_UPEAK]:
                     diag[D_UPEAK] = u_abs
-            ud_s = u_d_app * inv_sls
-            uq_s = u_q_app * inv_sls
+            ud_s = u_pd * inv_sls
+            uq_s = u_pq * inv_sls
             # Load and Coulomb friction are sampled at t_k and held over the period, like the voltage:
             # their smoothed sign (a sqrt and a division) then sits once per period on the speed's
             # dependency chain instead of once per RK4 step.
@@ -220,7 +286,7 @@ def simulate_one(plant, ctrl, run, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag)
                     p_l_prev = (t_l + bv * w_mech) * w_mech
                 if sat:
                     x_d, x_q, p_d, p_q, w_e = rk4_sat(
-                        x_d, x_q, p_d, p_q, w_e, h, u_d_app, u_q_app, w_s, tl_e, rs, rr, inv_lss, inv_lsr,
+                        x_d, x_q, p_d, p_q, w_e, h, u_pd, u_pq, w_s, tl_e, rs, rr, inv_lss, inv_lsr,
                         lu_inv, k1, k2, c2, c3, kj_s, bj)
                     i_d, i_q, ir_d, ir_q, psi_m = sat_currents(
                         x_d, x_q, p_d, p_q, inv_lss, inv_lsr, lu_inv, k1, k2, c2, c3)
@@ -240,7 +306,7 @@ def simulate_one(plant, ctrl, run, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag)
                     if not sat:
                         ir_d = (p_d - lm * i_d) / lr
                         ir_q = (p_q - lm * i_q) / lr
-                    p_in = 1.5 * (u_d_app * i_d + u_q_app * i_q)
+                    p_in = 1.5 * (u_pd * i_d + u_pq * i_q)
                     p_cu = 1.5 * (rs * (i_d * i_d + i_q * i_q) + rr * (ir_d * ir_d + ir_q * ir_q))
                     w_mech = w_e * inv_np
                     p_m = torque * w_mech
@@ -256,7 +322,25 @@ def simulate_one(plant, ctrl, run, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag)
                     i_abs = math.sqrt(i_d * i_d + i_q * i_q)
                     if i_abs > diag[D_IPEAK]:
                         diag[D_IPEAK] = i_abs
-            a_ud += u_d_app
+            if thermal:
+                if not sat:
+                    ir_d = (p_d - lm * i_d) / lr
+                    ir_q = (p_q - lm * i_q) / lr
+                p_cu_w = 1.5 * (rs * (i_d * i_d + i_q * i_q) + rr * (ir_d * ir_d + ir_q * ir_q))
+                temp += ts * inv_tau_th * (t_amb + r_th * p_cu_w - temp)
+                fr = 1.0 + alpha * (temp - t_ref)
+                rs = rs_ref * fr
+                rr = rr_ref * fr
+                a_r = rr / lr
+                b_r = lm * rr / lr
+                g = inv_sls * (rs + kr * b_r)
+                hr = inv_sls * kr * a_r
+            theta += w_s * ts
+            if theta >= two_pi:
+                theta -= two_pi
+            elif theta < 0.0:
+                theta += two_pi
+            a_ud += u_d_app  # logged: the command, not what dead-time made of it
             a_uq += u_q_app
             a_ws += w_s
             a_sr += speed_ref
@@ -292,6 +376,12 @@ def simulate_one(plant, ctrl, run, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag)
             row[TORQUE] = torque
             row[SPEED_REF] = speed_ref
             row[LOAD_REF] = load_ref
+        if has_aux:
+            arow = aux[j]
+            arow[A_THETA] = theta
+            arow[A_TEMP] = temp
+            arow[A_RS] = rs
+            arow[A_RR] = rr
         i_d0 = i_d
         i_q0 = i_q
         w0 = w_e
@@ -304,12 +394,14 @@ def simulate_one(plant, ctrl, run, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag)
 
 
 @numba.njit(cache=True, parallel=True)
-def simulate_batch(plant, ctrl, run, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag):
+def simulate_batch(plant, ctrl, run, ts_k, vs_k, tl_k, vl_k, out, diag, with_diag, aux):
     """All experiments of a chunk, in parallel.
 
     plant (n, N_PLANT) f64; ctrl (N_CTRL,) f64 (controller.py); run (N_RUN,) f64;
     ts_k/vs_k and tl_k/vl_k (n, K) f64 speed and load knots (time s, value rad/s or N*m);
-    out (n, n_log, N_CH) f32, filled; diag (n, N_DIAG) f64, filled if with_diag.
+    out (n, n_log, N_CH) f32, filled; diag (n, N_DIAG) f64, filled if with_diag;
+    aux (n, n_log, N_AUX) f64 filled, or (n, 0, N_AUX) for none.
     """
     for e in numba.prange(out.shape[0]):
-        simulate_one(plant[e], ctrl, run, ts_k[e], vs_k[e], tl_k[e], vl_k[e], out[e], diag[e], with_diag)
+        simulate_one(plant[e], ctrl, run, ts_k[e], vs_k[e], tl_k[e], vl_k[e], out[e], diag[e], with_diag,
+                     aux[e])

@@ -70,6 +70,41 @@ class MotorParams:
 
 
 @dataclass
+class PlantEffects:
+    """Optional effects of a real drive on the plant, per experiment (for the sensor surrogate).
+
+    Not part of SimConfig (the plain simulator never has them, and its configs hash as before); passed
+    to simulate(..., effects=[...]). Everything off by default. Kernel details in kernel.py.
+    """
+
+    dead_time_v: float = 0.0  # inverter dead-time voltage error per phase, V (0: off); ~ t_dead f_pwm V_dc
+    dead_time_band_a: float = 0.2  # phase current, A, over which the error's sign is smoothed (tanh)
+    thermal: bool = False  # lumped winding temperature drives Rs and Rr
+    temp_start_c: float = 20.0  # winding temperature at t = 0, degC
+    temp_ambient_c: float = 20.0  # degC
+    thermal_tau_s: float = 900.0  # thermal time constant, s
+    thermal_r_k_per_w: float = 0.15  # steady-state rise per watt of copper loss, K/W
+    alpha_per_k: float = 0.0039  # copper's resistance coefficient, 1/K
+    temp_ref_c: float = 20.0  # temperature at which the motor's Rs, Rr are given, degC
+
+
+def validate_effects(e: PlantEffects, prefix: str = "effects") -> None:
+    """Range checks of one PlantEffects; ValueError naming `prefix.key` and the value."""
+    for k in ("dead_time_v", "thermal_r_k_per_w", "alpha_per_k"):
+        v = getattr(e, k)
+        if not (math.isfinite(v) and v >= 0):
+            _fail(f"{prefix}.{k}", v, "must be a finite number >= 0")
+    for k in ("dead_time_band_a", "thermal_tau_s"):
+        v = getattr(e, k)
+        if not (math.isfinite(v) and v > 0):
+            _fail(f"{prefix}.{k}", v, "must be a finite number > 0")
+    for k in ("temp_start_c", "temp_ambient_c", "temp_ref_c"):
+        v = getattr(e, k)
+        if not (math.isfinite(v) and -60.0 < v < 250.0):
+            _fail(f"{prefix}.{k}", v, "must be a temperature in degC between -60 and 250")
+
+
+@dataclass
 class ControllerParams:
     """Indirect rotor-flux-oriented speed control, tuned on the nominal motor (cfg.motor)."""
 

@@ -33,7 +33,12 @@ import numba
 
 # plant vector layout (one row per experiment)
 P_RS, P_RR, P_LM, P_LSS, P_LSR, P_NP, P_J, P_BV, P_TC, P_SAT, P_LU_INV, P_K1, P_K2, P_C2, P_C3 = range(15)
-N_PLANT = 15
+# optional plant effects (params.PlantEffects; all zero = off): inverter dead-time voltage (V) and the
+# current (A) over which its sign is smoothed; lumped winding thermal model: on flag, start and ambient
+# temperature (degC), time constant (s), thermal resistance (K/W), resistance coefficient (1/K) and the
+# temperature (degC) at which Rs, Rr are given.
+P_DT_U, P_DT_I, P_TH, P_T0, P_TAMB, P_TAU_TH, P_RTH, P_ALPHA, P_TREF = range(15, 24)
+N_PLANT = 24
 
 NEWTON_ITERS = 3  # from the linear-curve upper bound: error ~1e-2 -> 1e-4 -> 1e-8 -> 1e-16
 

@@ -24,16 +24,24 @@ from motorsweep.signals import CHANNELS
 from . import kernel as K
 from . import plant as P
 from .controller import controller_constants
-from .params import MotorParams, SimConfig, validate, validate_motor
+from .params import MotorParams, PlantEffects, SimConfig, validate, validate_effects, validate_motor
 from .profiles import check_knots, draw_profiles, pack_knots
 
 # Bump whenever the simulator's numbers change (datasets hash it).
 SIM_VERSION = "1.2.0"
 
 
-def plant_vector(m: MotorParams) -> np.ndarray:
+def plant_vector(m: MotorParams, effects: PlantEffects | None = None) -> np.ndarray:
     """The kernel's per-experiment plant parameters, float64 (N_PLANT,) (layout in plant.py)."""
     v = np.zeros(P.N_PLANT)
+    if effects is not None:
+        e = effects
+        v[P.P_DT_U], v[P.P_DT_I] = e.dead_time_v, e.dead_time_band_a
+        v[P.P_TH] = 1.0 if e.thermal else 0.0
+        v[P.P_T0], v[P.P_TAMB], v[P.P_TREF] = e.temp_start_c, e.temp_ambient_c, e.temp_ref_c
+        v[P.P_TAU_TH], v[P.P_RTH], v[P.P_ALPHA] = e.thermal_tau_s, e.thermal_r_k_per_w, e.alpha_per_k
+    else:
+        v[P.P_DT_I] = v[P.P_TAU_TH] = 1.0  # never used while off; kept non-zero
     v[P.P_RS], v[P.P_RR], v[P.P_LM] = m.Rs, m.Rr, m.Lm
     v[P.P_LSS], v[P.P_LSR] = m.L_sigma_s, m.L_sigma_r
     v[P.P_NP], v[P.P_J] = m.pole_pairs, m.J
@@ -64,6 +72,17 @@ def n_samples(cfg: SimConfig, duration_s: float) -> int:
     return int(round(duration_s * cfg.logging.rate_hz))
 
 
+def _check_effects(effects, n):
+    if effects is None:
+        return
+    if len(effects) != n:
+        raise ValueError(f"simulate: effects has {len(effects)} entries for {n} seeds")
+    for i, e in enumerate(effects):
+        if not isinstance(e, PlantEffects):
+            raise ValueError(f"simulate: effects[{i}] is a {type(e).__name__}, expected PlantEffects")
+        validate_effects(e, prefix=f"effects[{i}]")
+
+
 def _check_args(cfg, seeds, duration_s, motors):
     if not isinstance(duration_s, (int, float)) or not math.isfinite(duration_s) or duration_s <= 0:
         raise ValueError(f"simulate: duration_s={duration_s!r} is invalid: must be a finite number > 0")
@@ -84,15 +103,22 @@ def _check_args(cfg, seeds, duration_s, motors):
 
 def run_chunk(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
               motors: Sequence[MotorParams] | None = None, with_diag: bool = False,
-              knots: list | None = None, out: np.ndarray | None = None):
+              knots: list | None = None, out: np.ndarray | None = None,
+              effects: Sequence[PlantEffects] | None = None, aux_out: np.ndarray | None = None):
     """One kernel call for `seeds`; returns (out (n, T, C) float32, diag (n, N_DIAG) float64).
 
     `knots` replaces the drawn profiles: a list of (t_speed, speed, t_load, load) per seed (checked).
     `out`: optional C-contiguous float32 array of that shape to fill in place (no extra copy).
+    `effects`: optional PlantEffects per seed (dead-time, thermal drift; checked).
+    `aux_out`: optional C-contiguous float64 (n, T, kernel.N_AUX) filled with the drive's frame angle
+    (rad), winding temperature (degC), Rs and Rr (ohm) at the end of each log interval.
     """
     n = len(seeds)
     motors = list(motors) if motors is not None else [cfg.motor] * n
-    plant = np.stack([plant_vector(m) for m in motors]) if n else np.zeros((0, P.N_PLANT))
+    _check_effects(effects, n)
+    effects = list(effects) if effects is not None else [None] * n
+    plant = (np.stack([plant_vector(m, e) for m, e in zip(motors, effects, strict=True)]) if n
+             else np.zeros((0, P.N_PLANT)))
     if knots is None:
         knots = [draw_profiles(int(s), cfg.profile, cfg.motor, duration_s) for s in seeds]
     else:
@@ -105,15 +131,22 @@ def run_chunk(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
     elif out.shape != shape or out.dtype != np.float32 or not out.flags.c_contiguous:
         raise ValueError(f"run_chunk: out must be C-contiguous float32 {shape}, got {out.dtype} {out.shape}")
     diag = np.zeros((n, K.N_DIAG))
+    if aux_out is None:
+        aux_out = np.zeros((n, 0, K.N_AUX))
+    elif (aux_out.shape != (*shape[:2], K.N_AUX) or aux_out.dtype != np.float64
+          or not aux_out.flags.c_contiguous):
+        raise ValueError(f"run_chunk: aux_out must be C-contiguous float64 {(*shape[:2], K.N_AUX)}, got "
+                         f"{aux_out.dtype} {aux_out.shape}")
     K.simulate_batch(plant, controller_constants(cfg), run_vector(cfg), ts_k, vs_k, tl_k, vl_k, out, diag,
-                     with_diag)
+                     with_diag, aux_out)
     return out, diag
 
 
 def simulate(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
              motors: Sequence[MotorParams] | None = None,
              progress: Callable[[int, int], None] | None = None,
-             chunk_size: int = 16, references: Sequence | None = None) -> np.ndarray:
+             chunk_size: int = 16, references: Sequence | None = None,
+             effects: Sequence[PlantEffects] | None = None, aux_out: np.ndarray | None = None) -> np.ndarray:
     """Simulate one experiment per seed.
 
     cfg: the SimConfig (controller tuned on cfg.motor); seeds: one non-negative int per experiment (it
@@ -122,7 +155,10 @@ def simulate(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
     progress: optional callable(done_experiments, total), called after each chunk of `chunk_size`;
     references: optional, per experiment, (t_speed, speed, t_load, load) knots of piecewise-linear
     references (s, electrical rad/s, s, N*m; times from 0, increasing, reaching duration_s) that replace
-    the drawn profiles (e.g. the sensor surrogate's operating points).
+    the drawn profiles (e.g. the sensor surrogate's operating points);
+    effects: optional PlantEffects per experiment (inverter dead-time, thermal drift of Rs and Rr; off by
+    default); aux_out: optional float64 (n_experiments, n_samples, kernel.N_AUX) to fill with the drive's
+    frame angle (rad), winding temperature (degC), Rs and Rr (ohm) at the end of each log interval.
 
     Returns float32 (n_experiments, n_samples, len(CHANNELS)), channels in CHANNELS order, 250 Hz.
     """
@@ -132,6 +168,7 @@ def simulate(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
     seeds = [int(s) if isinstance(s, (int, np.integer)) and not isinstance(s, bool) else s for s in seeds]
     _check_args(cfg, seeds, duration_s, motors)
     n = len(seeds)
+    _check_effects(effects, n)
     if references is not None:
         if len(references) != n:
             raise ValueError(f"simulate: references has {len(references)} entries for {n} seeds")
@@ -141,7 +178,10 @@ def simulate(cfg: SimConfig, seeds: Sequence[int], duration_s: float,
         b = min(n, a + chunk_size)
         sub = None if motors is None else motors[a:b]
         refs = None if references is None else references[a:b]
-        run_chunk(cfg, seeds[a:b], duration_s, sub, knots=refs, out=out[a:b])  # fills the slice in place
+        eff = None if effects is None else effects[a:b]
+        aux = None if aux_out is None else aux_out[a:b]
+        # fills the slices in place
+        run_chunk(cfg, seeds[a:b], duration_s, sub, knots=refs, out=out[a:b], effects=eff, aux_out=aux)
         if progress is not None:
             progress(b, n)
     return out
