@@ -215,21 +215,35 @@ def test_running_run_from_another_host_is_stale_only_after_the_timeout(exp_id):
     assert MlflowClient().get_run(run.run_id).info.status == "FAILED"
 
 
-def test_parallel_processes_on_a_fresh_sqlite_file_never_race(tmp_path):
-    store = f"sqlite:///{tmp_path / 'fresh' / 'mlflow.db'}"  # not created yet: every process races on it
-    code = f"""
-        from motorsweep.tracking import RunLogger, configure, ensure_experiment
-        configure({store!r})
+def _race_job(store: str, start, errors) -> None:
+    """One job of the race test: set up tracking on `store` and log a short run."""
+    try:
+        start.wait(60)  # all processes touch the fresh file at the same moment
+        configure(store)
         exp_id = ensure_experiment("race")
-        import os
-        with RunLogger(exp_id, f"job{{os.getpid()}}", {{"motorsweep.config_hash": str(os.getpid())}}) as run:
-            run.log_params({{f"p{{i}}": i for i in range(40)}})
+        with RunLogger(exp_id, f"job{os.getpid()}", {"motorsweep.config_hash": str(os.getpid())}) as run:
+            run.log_params({f"p{i}": i for i in range(40)})
             for epoch in range(5):
-                run.log_metrics({{"train/loss": 1.0, "val/loss": 2.0}}, step=epoch)
-        """
-    procs = [python(code) for _ in range(4)]
-    results = [(p.wait(timeout=120), p.communicate()) for p in procs]
-    assert all(rc == 0 for rc, _ in results), "\n".join(err for rc, (_, err) in results if rc)
+                run.log_metrics({"train/loss": 1.0, "val/loss": 2.0}, step=epoch)
+    except BaseException as exc:
+        errors.put(f"{os.getpid()}: {type(exc).__name__}: {exc}")
+        raise
+
+
+def test_parallel_processes_on_a_fresh_sqlite_file_never_race(tmp_path):
+    # Forked, not spawned: the race is in the store's first touch, not in imports (saves ~10 s of CPU).
+    import multiprocessing
+
+    store = f"sqlite:///{tmp_path / 'fresh' / 'mlflow.db'}"  # not created yet: every process races on it
+    ctx = multiprocessing.get_context("fork")
+    start, errors = ctx.Barrier(4), ctx.Queue()
+    procs = [ctx.Process(target=_race_job, args=(store, start, errors)) for _ in range(4)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(120)
+    failures = [errors.get() for _ in range(errors.qsize())]
+    assert [p.exitcode for p in procs] == [0, 0, 0, 0], failures
     client = MlflowClient(store)
     runs = client.search_runs([client.get_experiment_by_name("race").experiment_id])
     assert len(runs) == 4 and {r.info.status for r in runs} == {"FINISHED"}
@@ -304,8 +318,8 @@ def sweep_config(sweep_dir: Path):
                                        "overrides": {"task": ["model=lstm", "window=5,10"]}}})
 
 
-def test_sweep_callback_creates_parent_before_jobs_and_closes_it(tmp_path):
-    store = f"sqlite:///{tmp_path / 'fresh' / 'mlflow.db'}"
+def test_sweep_callback_creates_parent_before_jobs_and_closes_it(tmp_path, shared_store):
+    store = shared_store
     sweep_dir = tmp_path / "sweep"
     callback = SweepCallback(tracking_uri=store, experiment="swept", sweep_name="table2")
     callback.on_multirun_start(sweep_config(sweep_dir))
