@@ -18,7 +18,8 @@ records about five graph nodes per step and direction. Here instead
   dx, dw, du, db are whole-tensor products and sums;
 * the time axis sits second, (B, L, C): moving it there from the convolutions' (B, C, L) is a fast
   batched 2-D transpose, while a time-major (L, B, C) copy is several times slower on CPU; a step's
-  slice (B, C) is still contiguous along channels.
+  slice (B, C) is still contiguous along channels;
+* the two directions live in separate (B, L, C) buffers (see `_DiagBiRecurrence`).
 
 `diag_birnn_reference` is the plain step-by-step version, the ground truth for tests and the bench.
 """
@@ -35,68 +36,74 @@ def _per_direction(p: torch.Tensor, d: int) -> torch.Tensor:
     return p if p.dim() == 1 else p[d]
 
 
+def _param_grad(grads: tuple[torch.Tensor, torch.Tensor], p: torch.Tensor) -> torch.Tensor:
+    """Per-direction (C,) gradients -> the gradient of p: their sum if p is shared, else stacked (2, C)."""
+    return grads[0] + grads[1] if p.dim() == 1 else torch.stack(grads)
+
+
 class _DiagBiRecurrence(torch.autograd.Function):
     """Both directions of the diagonal recurrence on a batch-major block.
 
-    x: (B, L, C) contiguous; w, u, b: (C,) shared or (2, C) per direction. Returns h: (B, L, 2, C) with
-    h[:, :, 0] the forward and h[:, :, 1] the backward direction, both in time order.
+    x: (B, L, C) contiguous; w, u, b: (C,) shared or (2, C) per direction. Returns (h_fwd, h_bwd), each
+    (B, L, C) in time order. One buffer per direction rather than a stacked (B, L, 2, C) one: at the
+    paper's batch of 256 the stacked deepest level passes 32 MB, where glibc hands each allocation back
+    to the OS and every batch pays its page faults again.
     """
 
     @staticmethod
     def forward(ctx, x, w, u, b):
-        n_steps = x.shape[1]
-        # (B, L, D, C), D = 1 when w and b are shared: the input part of every step in one op
-        z = torch.addcmul(b, w, x.unsqueeze(2))
-        h = x.new_empty(x.shape[0], n_steps, 2, x.shape[2])
-        zf, zb = z[:, :, 0].unbind(1), z[:, :, -1].unbind(1)
-        hf, hb = h[:, :, 0].unbind(1), h[:, :, 1].unbind(1)
+        last = x.shape[1] - 1
+        # the input part w * x_t + b of every step in one op; the loop then overwrites it with h in place
+        hf = torch.addcmul(_per_direction(b, 0), _per_direction(w, 0), x)
+        hb = torch.addcmul(_per_direction(b, 1), _per_direction(w, 1), x)
+        sf, sb = hf.unbind(1), hb.unbind(1)  # per-step (B, C) views
         uf, ub = _per_direction(u, 0), _per_direction(u, 1)
-        last = n_steps - 1
-        torch.tanh(zf[0], out=hf[0])
-        torch.tanh(zb[last], out=hb[last])
-        for t in range(1, n_steps):
-            s = last - t  # the backward direction's step t, in time order
-            torch.addcmul(zf[t], uf, hf[t - 1], out=hf[t]).tanh_()
-            torch.addcmul(zb[s], ub, hb[s + 1], out=hb[s]).tanh_()
-        ctx.save_for_backward(x, h, w, u, b)
-        return h
+        sf[0].tanh_()
+        sb[last].tanh_()
+        for t in range(1, last + 1):
+            s = last - t  # the backward direction's t-th step, in time order
+            sf[t].addcmul_(uf, sf[t - 1]).tanh_()
+            sb[s].addcmul_(ub, sb[s + 1]).tanh_()
+        ctx.save_for_backward(x, hf, hb, w, u, b)
+        return hf, hb
 
     @staticmethod
     @once_differentiable
-    def backward(ctx, grad_h):
-        x, h, w, u, b = ctx.saved_tensors
-        last = h.shape[1] - 1
-        dz = torch.empty_like(h).copy_(grad_h)  # (B, L, 2, C), becomes dLoss/dz_t in place
-        dtanh = torch.addcmul(h.new_ones(()), h, h, value=-1.0)  # 1 - h^2 in one pass
-        dzf, dzb = dz[:, :, 0].unbind(1), dz[:, :, 1].unbind(1)
-        gf, gb = dtanh[:, :, 0].unbind(1), dtanh[:, :, 1].unbind(1)
+    def backward(ctx, grad_f, grad_b):
+        x, hf, hb, w, u, b = ctx.saved_tensors
+        last = x.shape[1] - 1
+        # dz: dLoss/d(pre-activation), built in place over the incoming gradients
+        dzf = grad_f.clone(memory_format=torch.contiguous_format)
+        dzb = grad_b.clone(memory_format=torch.contiguous_format)
+        one = hf.new_ones(())
+        gf = torch.addcmul(one, hf, hf, value=-1.0).unbind(1)  # 1 - h^2 per step
+        gb = torch.addcmul(one, hb, hb, value=-1.0).unbind(1)
+        sf, sb = dzf.unbind(1), dzb.unbind(1)
         uf, ub = _per_direction(u, 0), _per_direction(u, 1)
-        dzf[last].mul_(gf[last])
-        dzb[0].mul_(gb[0])
+        sf[last].mul_(gf[last])
+        sb[0].mul_(gb[0])
         for t in range(last - 1, -1, -1):
             s = last - t
-            # h_t feeds its own output and, through u, the next step of its direction
-            dzf[t].addcmul_(uf, dzf[t + 1]).mul_(gf[t])
-            dzb[s].addcmul_(ub, dzb[s - 1]).mul_(gb[s])
+            # h_t feeds its own output and, through u, the next step of its own direction
+            sf[t].addcmul_(uf, sf[t + 1]).mul_(gf[t])
+            sb[s].addcmul_(ub, sb[s - 1]).mul_(gb[s])
 
-        # x, w and b enter both directions alike: with shared parameters the two directions' dz add up
-        # first, which halves the work of dx, dw and db
-        dz_both = dz[:, :, 0] + dz[:, :, 1] if w.dim() == 1 or b.dim() == 1 else None  # (B, L, C)
+        def total(g: torch.Tensor) -> torch.Tensor:
+            return g.sum((0, 1))  # over batch and time: (B, L, C) -> (C,)
+
         dx = dw = du = db = None
         if ctx.needs_input_grad[0]:
             if w.dim() == 1:
-                dx = dz_both * w
+                dx = (dzf + dzb).mul_(w)
             else:
-                dx = torch.addcmul(dz[:, :, 0] * w[0], dz[:, :, 1], w[1])
+                dx = torch.addcmul(dzf * w[0], dzb, w[1])
         if ctx.needs_input_grad[1]:
-            dw = (dz_both * x).sum((0, 1)) if w.dim() == 1 else (dz * x.unsqueeze(2)).sum((0, 1))
+            dw = total((dzf + dzb) * x) if w.dim() == 1 else torch.stack((total(dzf * x), total(dzb * x)))
         if ctx.needs_input_grad[2]:
             # the previous step of the forward direction is t-1, of the backward direction t+1
-            duf = (dz[:, 1:, 0] * h[:, :-1, 0]).sum((0, 1))
-            dub = (dz[:, :-1, 1] * h[:, 1:, 1]).sum((0, 1))
-            du = duf + dub if u.dim() == 1 else torch.stack((duf, dub))
+            du = _param_grad((total(dzf[:, 1:] * hf[:, :-1]), total(dzb[:, :-1] * hb[:, 1:])), u)
         if ctx.needs_input_grad[3]:
-            db = dz_both.sum((0, 1)) if b.dim() == 1 else dz.sum((0, 1))
+            db = _param_grad((total(dzf), total(dzb)), b)
         return dx, dw, du, db
 
 
@@ -106,9 +113,9 @@ def diag_birnn(x: torch.Tensor, w: torch.Tensor, u: torch.Tensor, b: torch.Tenso
     x: (B, C, L); w, u, b: (C,) shared by both directions or (2, C) per direction (row 0 forward).
     Returns (B, 2C, L) = cat[forward, backward] on channels.
     """
-    batch, channels, n_steps = x.shape
-    h = _DiagBiRecurrence.apply(x.transpose(1, 2).contiguous(), w, u, b)
-    return h.reshape(batch, n_steps, 2 * channels).transpose(1, 2).contiguous()
+    hf, hb = _DiagBiRecurrence.apply(x.transpose(1, 2).contiguous(), w, u, b)
+    # one pass back to channel-major, both directions written straight into the output
+    return torch.cat((hf.transpose(1, 2), hb.transpose(1, 2)), dim=1)
 
 
 def diag_birnn_reference(x: torch.Tensor, w: torch.Tensor, u: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
