@@ -11,8 +11,9 @@ Why a custom autograd Function: tanh makes the recurrence inherently sequential 
 not be exact), so its cost is the number of Python-level ops per time step. Stepping it with autograd
 records about five graph nodes per step and direction. Here instead
 
-* the input part w * x_t + b of every step is one whole-tensor op, and the whole batch and all channels
-  move together, so a time step is two in-place ops per direction (addcmul, tanh) under no_grad;
+* the input part w * x_t + b of every step is one whole-tensor op per direction, and the whole batch and
+  all channels move together, so a time step is two in-place ops per direction (addcmul, tanh) under
+  no_grad;
 * the backward is the reverse-time recurrence of the same shape,
   dz_t = (dh_t + u * dz_{t+1}) * (1 - h_t^2), two in-place ops per step and direction, after which
   dx, dw, du, db are whole-tensor products and sums;
@@ -20,6 +21,12 @@ records about five graph nodes per step and direction. Here instead
   batched 2-D transpose, while a time-major (L, B, C) copy is several times slower on CPU; a step's
   slice (B, C) is still contiguous along channels;
 * the two directions live in separate (B, L, C) buffers (see `_DiagBiRecurrence`).
+
+Measured on CPU (batch 256, W = 100) and dropped: a time-major (L, 2, B, C) block (its transposes cost
+more than the loop), packing the four encoder levels into one zero-padded loop (the padding and copies
+cost more than the saved per-step overhead), and stacking the time-reversed sequence next to the forward
+one so that one op serves both directions (the flips cost what the halved op count saves). At this size
+the whole-tensor passes, not Python's per-op overhead, dominate, so TorchScript was not pursued.
 
 `diag_birnn_reference` is the plain step-by-step version, the ground truth for tests and the bench.
 """
