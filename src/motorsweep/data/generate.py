@@ -3,8 +3,9 @@
 A dataset config (``conf/dataset/NAME.yaml``) says what to make; :func:`ensure_dataset` returns the
 dataset for it, generating it under ``<root>/data/<name>-<hash12>/`` the first time. The hash covers
 everything that shapes the bytes (see :func:`dataset_hash`), so asking again is instant and any change
-makes a new folder. Sources are dispatched on ``kind`` in one table, ``KINDS``: today ``sim``; the
-recordings and sensor-surrogate kinds of later issues register there.
+makes a new folder. Sources are dispatched on ``kind`` in one table, ``KINDS``: ``sim`` (this module),
+``recordings`` (files a user brings, recordings.py) and ``sensor`` (the sensor-domain surrogate,
+sensor.py).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 
 from motorsweep import paths
+from motorsweep.data import recordings, sensor
 from motorsweep.data.store import (
     FORMAT,
     FORMAT_VERSION,
@@ -259,17 +261,27 @@ def _produce_sim(cfg: SimDatasetConfig, on_experiments: Callable[[int], None]) -
 
 @dataclass(frozen=True)
 class Kind:
-    """How one kind of dataset is checked, hashed and produced."""
+    """How one kind of dataset is checked, hashed and produced.
+
+    produce yields (index, seed, array (T, C)) and generate() labels it with assign_splits(); or
+    (index, seed, array, split, meta) when the kind labels its own experiments (meta: extra manifest
+    keys of that experiment, e.g. its source file). size gives (experiments, seconds each) for the
+    progress line when the config has no n_experiments / duration_s.
+    """
 
     schema: type
     validate: Callable[[Any], None]
     describe: Callable[[Any], dict]  # everything that shapes the bytes (hashed, stored in the manifest)
     produce: Callable[[Any, Callable[[int], None]], Iterator[tuple]]
+    size: Callable[[Any], tuple[int, float]] | None = None
 
 
 KINDS: dict[str, Kind] = {
     "sim": Kind(SimDatasetConfig, _validate_sim, _describe_sim, _produce_sim),
-    # "recordings" and "sensor" (SPEC section 3) register here.
+    # SPEC section 3
+    "recordings": Kind(recordings.RecordingsDatasetConfig, recordings.validate, recordings.describe,
+                       recordings.produce, recordings.size),
+    "sensor": Kind(sensor.SensorDatasetConfig, sensor.validate, sensor.describe, sensor.produce, sensor.size),
 }
 
 
@@ -281,8 +293,10 @@ class _GenerationProgress:
     """Progress line: experiments done/total, motor-seconds, motor-seconds per wall-second, ETA."""
 
     def __init__(self, cfg: SimDatasetConfig, enabled: bool):
-        self.duration_s = float(cfg.duration_s)
-        self.total = cfg.n_experiments
+        size = KINDS[cfg.kind].size
+        n, duration_s = size(cfg) if size is not None else (cfg.n_experiments, cfg.duration_s)
+        self.duration_s = float(duration_s)
+        self.total = n
         self.p = Progress(self.total, f"generating {cfg.name}", unit=" experiments", enabled=enabled)
         self.done = 0
 
@@ -328,18 +342,25 @@ def generate(cfg: SimDatasetConfig, final_path: Path, progress: bool = True) -> 
     kind = KINDS[cfg.kind]
     description = kind.describe(cfg)
     header = _header(cfg, dataset_hash(cfg), description)
-    labels = assign_splits(cfg.n_experiments, cfg.split, cfg.seed)
+    labels = None
     reporter = _GenerationProgress(cfg, enabled=progress)
     t0 = time.perf_counter()
     try:
         with DatasetWriter(final_path, header) as w:
-            for i, seed, arr in kind.produce(cfg, reporter):
+            for item in kind.produce(cfg, reporter):
+                i, seed, arr = item[:3]
+                if len(item) > 3:  # the kind labels its own experiments
+                    split, meta = item[3], item[4]
+                else:
+                    labels = labels or assign_splits(cfg.n_experiments, cfg.split, cfg.seed)
+                    split, meta = labels[i], {}
+                del item
                 if not np.isfinite(arr).all():
                     raise DatasetError(
                         f"the simulator produced non-finite values in experiment {i} (seed {seed}) of "
                         f"dataset {cfg.name}; check dataset.sim overrides, else report it as a simulator bug"
                     )
-                w.add(f"exp{i:04d}", arr, seed=seed, split=labels[i])
+                w.add(f"exp{i:04d}", arr, seed=seed, split=split, **meta)
                 del arr  # else the last view keeps its chunk alive while the next one is simulated
             header["generator"]["wall_s"] = round(time.perf_counter() - t0, 3)
     finally:

@@ -1,0 +1,537 @@
+"""The sensor-domain surrogate (``kind: sensor``, SPEC section 3): a stand-in for the paper's 1207 s
+of recordings of a real 4 kW motor.
+
+What it is, in the order the numbers are made:
+
+**The plant** (acts inside the simulation; motorsweep.sim's optional hooks):
+  1. ``motor``: one fixed "real" motor drawn from the dataset seed, different from the nominal one the
+     drive is tuned on: Rs x U(0.8, 1.2), Rr x U(0.7, 1.3), Lm x U(0.9, 1.1), J x log-U(0.5, 3),
+     viscous and Coulomb friction U(0, max); optional main-flux saturation.
+  2. ``thermal``: a lumped winding temperature driven by the copper losses, tau dT/dt = T_amb +
+     R_th P_cu - T, and R(T) = R20 (1 + 0.0039 (T - 20)) for Rs and Rr. The experiments are one session
+     recorded in order: with ``chain``, each starts at the temperature the previous one ended at.
+  3. ``dead_time``: the inverter's dead-time error, -U_dt sign(i_x) per phase (smoothed over band_a),
+     added to the plant's voltage in the drive's frame; the logged u_d, u_q stay the command.
+
+**The operating conditions** (``operating``): like the paper's test bench, a load machine holding the
+speed while the load steps through plateaus: ``n_experiments - n_sweeps`` experiments at fixed speeds
+from 10 to 68 Hz (electrical), load plateaus 0 to 120 % of Tn in a seeded order (held to constant power
+above ``constant_power_above_hz``); ``n_sweeps`` experiments sweep the speed 10 -> 68 -> 10 Hz under
+the same kind of load plateaus. 10 x 120 s = 1200 s by default.
+
+**The measurement chain** (``sensors``, applied to the logged samples in this fixed order; each stage
+has ``enabled`` and its own parameters):
+  4. ``current_sensors``: gain error and offset per phase (a, b, c), drawn once (the bench's sensors):
+     dq -> abc with the drive's frame angle, i_x' = (1 + g_x) i_x + o_x. Offsets show up in dq as a
+     ripple at the stator frequency, unequal gains at twice it.
+  5. ``current_noise``: white Gaussian noise per phase, A.
+  6. ``current_adc``: quantisation, ``bits`` over +-``range_a`` (12 bit, +-30 A: 60/4096 A steps),
+     clipped to the range; then abc -> dq with the same angle.
+  7. ``speed_encoder``: an incremental encoder of ``counts_per_rev`` counts; the logged speed is the
+     count difference over one 4 ms sample (the position integrated from the simulated speed by the
+     trapezoid rule), plus white noise, electrical rad/s.
+  8. ``torque``: ``estimate`` = the drive's estimate with the nominal model, 1.5 np (Lm/Lr) psi_est
+     i_q, psi_est the nominal rotor-flux model run on the measured i_d (what a drive logs); or
+     ``meter`` = the air-gap torque through a first-order low-pass, plus offset and noise.
+  9. ``spikes``: sparse outliers: each sample of each listed channel is hit with ``probability``, by a
+     value uniform in +-its amplitude (so bounded).
+The angle: the drive's frame angle at the logged instant (the simulator's aux output). The dataset logs
+instantaneous samples (``sim.logging.mode: sample``, as a logger reading the drive's variables does),
+so the chain acts where the physical sensors do: on instantaneous values; with ``mode: average`` the
+chain would act on 4 ms averages at the interval's middle angle (an approximation).
+The drive's own loops use the true currents and speed: the sensor errors are in the logged data only.
+
+Splits: the paper's 20 % fine-tune (stored as ``train``) / 80 % test by experiment; ``val`` is the last
+``split.val_tail`` of each fine-tune experiment (recordings.FinetuneSplit).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from motorsweep.data.recordings import FinetuneSplit, finetune_labels, split_pieces, validate_split
+from motorsweep.data.store import DatasetConfigError, DatasetError
+from motorsweep.signals import CHANNELS, SAMPLE_RATE_HZ
+
+I_D, I_Q, OMEGA_R, OMEGA_S, TORQUE = (CHANNELS.index(c) for c in ("i_d", "i_q", "omega_r", "omega_s", "torque"))
+U_D, U_Q = CHANNELS.index("u_d"), CHANNELS.index("u_q")
+
+
+# ---------------------------------------------------------------------------------------------------
+# Config
+
+
+@dataclass
+class MotorMismatch:
+    """Stage 1: the "real" motor, relative to the nominal one (factor ranges, drawn once)."""
+
+    enabled: bool = True
+    rs: list[float] = field(default_factory=lambda: [0.8, 1.2])
+    rr: list[float] = field(default_factory=lambda: [0.7, 1.3])
+    lm: list[float] = field(default_factory=lambda: [0.9, 1.1])
+    j: list[float] = field(default_factory=lambda: [0.5, 3.0])  # log-uniform
+    friction_viscous_max: float = 0.004  # N*m per mechanical rad/s
+    friction_coulomb_max: float = 0.4  # N*m
+    saturation: bool = False  # main-flux saturation of the plant (sim.MotorParams)
+
+
+@dataclass
+class Thermal:
+    """Stage 2: lumped winding temperature -> Rs, Rr (given at 20 degC)."""
+
+    enabled: bool = True
+    temp_start_c: float = 30.0  # the session's first experiment starts here
+    temp_ambient_c: float = 25.0
+    tau_s: float = 900.0  # thermal time constant of the winding, s
+    r_k_per_w: float = 0.15  # steady-state rise per watt of copper loss (rated ~500 W -> ~75 K)
+    chain: bool = True  # each experiment starts at the previous one's final temperature
+
+
+@dataclass
+class DeadTime:
+    """Stage 3: inverter dead-time voltage error (in the plant; the log keeps the command)."""
+
+    enabled: bool = True
+    voltage_v: float = 4.0  # per phase, ~ t_dead x f_pwm x V_dc (1 us x 8 kHz x 566 V = 4.5 V)
+    band_a: float = 0.2  # phase current over which the error's sign is smoothed, A
+
+
+@dataclass
+class Operating:
+    """The test bench's operating conditions (speeds electrical Hz, loads fractions of Tn)."""
+
+    speed_min_hz: float = 10.0
+    speed_max_hz: float = 68.0
+    n_sweeps: int = 2  # the last n_sweeps experiments sweep the speed, the others hold one
+    sweep_period_s: float = 40.0  # min -> max -> min
+    load_levels: list[float] = field(default_factory=lambda: [0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.2])
+    load_ramp_s: float = 0.5
+    start_ramp_s: float = 2.0  # from standstill to the first speed
+    constant_power_above_hz: float = 50.0  # above it a load plateau is scaled by f_base / f
+
+
+@dataclass
+class CurrentSensors:
+    """Stage 4: per-phase gain error and offset (drawn once unless given)."""
+
+    enabled: bool = True
+    gain_error_max: float = 0.02  # g_x ~ U(-max, max)
+    offset_max_a: float = 0.1  # o_x ~ U(-max, max), A
+    gains: list[float] | None = None  # explicit (g_a, g_b, g_c) instead of drawn
+    offsets_a: list[float] | None = None  # explicit (o_a, o_b, o_c), A
+
+
+@dataclass
+class CurrentNoise:
+    """Stage 5: white noise per phase."""
+
+    enabled: bool = True
+    sigma_a: float = 0.03
+
+
+@dataclass
+class CurrentAdc:
+    """Stage 6: quantisation over +-range_a."""
+
+    enabled: bool = True
+    bits: int = 12
+    range_a: float = 30.0
+
+
+@dataclass
+class SpeedEncoder:
+    """Stage 7: incremental encoder + noise (electrical rad/s)."""
+
+    enabled: bool = True
+    counts_per_rev: int = 4096  # 1024 lines x 4 edges
+    noise_rad_s: float = 0.2
+
+
+@dataclass
+class TorqueSignal:
+    """Stage 8: where the logged torque comes from."""
+
+    enabled: bool = True
+    source: str = "estimate"  # "estimate" (drive, nominal model) or "meter"
+    meter_bandwidth_hz: float = 50.0
+    meter_offset_nm: float = 0.2
+    meter_noise_nm: float = 0.1
+
+
+@dataclass
+class Spikes:
+    """Stage 9: sparse bounded outliers on the listed channels."""
+
+    enabled: bool = True
+    probability: float = 2e-4  # per sample and channel
+    amplitude: dict[str, float] = field(
+        default_factory=lambda: {"i_d": 4.0, "i_q": 4.0, "omega_r": 20.0, "torque": 8.0})
+
+
+@dataclass
+class SensorStages:
+    current_sensors: CurrentSensors = field(default_factory=CurrentSensors)
+    current_noise: CurrentNoise = field(default_factory=CurrentNoise)
+    current_adc: CurrentAdc = field(default_factory=CurrentAdc)
+    speed_encoder: SpeedEncoder = field(default_factory=SpeedEncoder)
+    torque: TorqueSignal = field(default_factory=TorqueSignal)
+    spikes: Spikes = field(default_factory=Spikes)
+
+
+STAGES = ("motor", "thermal", "dead_time", "current_sensors", "current_noise", "current_adc",
+          "speed_encoder", "torque", "spikes")  # the fixed order (module docstring)
+
+
+def _default_sim() -> dict[str, Any]:
+    # instantaneous samples (see the module docstring); a load clip below the drive's nominal limit
+    # keeps an overhauling load from taking over a plant weaker than the drive believes
+    return {"logging": {"mode": "sample"}, "load": {"clip_fraction": 0.9}}
+
+
+@dataclass
+class SensorDatasetConfig:
+    name: str = "sensor"
+    kind: str = "sensor"
+    seed: int = 0  # the motor, the sensors, the load orders, the noise and the split derive from it
+    n_experiments: int = 10
+    duration_s: float = 120.0
+    split: FinetuneSplit = field(default_factory=FinetuneSplit)
+    motor: MotorMismatch = field(default_factory=MotorMismatch)
+    thermal: Thermal = field(default_factory=Thermal)
+    dead_time: DeadTime = field(default_factory=DeadTime)
+    operating: Operating = field(default_factory=Operating)
+    sensors: SensorStages = field(default_factory=SensorStages)
+    sim: dict[str, Any] = field(default_factory=_default_sim)  # overrides of motorsweep.sim's SimConfig
+
+
+def _sim():
+    from motorsweep import sim
+
+    return sim
+
+
+def sim_config(cfg: SensorDatasetConfig):
+    try:
+        return _sim().sim_config(cfg.sim or None)
+    except ValueError as e:
+        raise DatasetConfigError(f"dataset.sim: {str(e).splitlines()[0]}") from None
+
+
+def validate(cfg: SensorDatasetConfig) -> None:
+    if not cfg.name or any(c in cfg.name for c in "/\\ ") or cfg.name.startswith("."):
+        raise DatasetConfigError(f"dataset.name={cfg.name!r}: use a plain name (letters, digits, - or _)")
+    if cfg.n_experiments < 1:
+        raise DatasetConfigError(f"dataset.n_experiments={cfg.n_experiments}: must be at least 1")
+    if not cfg.duration_s * SAMPLE_RATE_HZ >= 2:
+        raise DatasetConfigError(f"dataset.duration_s={cfg.duration_s}: must be at least 2 samples")
+    validate_split(cfg.split)
+    m, op = cfg.motor, cfg.operating
+    for k in ("rs", "rr", "lm", "j"):
+        lo_hi = getattr(m, k)
+        if len(lo_hi) != 2 or not 0 < lo_hi[0] <= lo_hi[1]:
+            raise DatasetConfigError(f"dataset.motor.{k}={lo_hi}: a [low, high] factor range, 0 < low <= high")
+    if not 0 <= op.n_sweeps <= cfg.n_experiments:
+        raise DatasetConfigError(f"dataset.operating.n_sweeps={op.n_sweeps}: 0 .. n_experiments")
+    if not 0 < op.speed_min_hz <= op.speed_max_hz or not op.load_levels:
+        raise DatasetConfigError("dataset.operating: need 0 < speed_min_hz <= speed_max_hz and load_levels")
+    if cfg.sensors.torque.source not in ("estimate", "meter"):
+        raise DatasetConfigError(f"dataset.sensors.torque.source={cfg.sensors.torque.source!r}: "
+                                 f"'estimate' or 'meter'")
+    unknown = sorted(set(cfg.sensors.spikes.amplitude) - set(CHANNELS))
+    if unknown:
+        raise DatasetConfigError(f"dataset.sensors.spikes.amplitude has {unknown}; channels are "
+                                 f"{', '.join(CHANNELS)}")
+    adc = cfg.sensors.current_adc
+    if not (1 <= adc.bits <= 24 and adc.range_a > 0):
+        raise DatasetConfigError(f"dataset.sensors.current_adc: bits in 1..24 and range_a > 0 "
+                                 f"(got {adc.bits}, {adc.range_a})")
+    for k in ("gains", "offsets_a"):
+        v = getattr(cfg.sensors.current_sensors, k)
+        if v is not None and len(v) != 3:
+            raise DatasetConfigError(f"dataset.sensors.current_sensors.{k}={v}: three values (a, b, c)")
+    sim_config(cfg)
+    try:
+        _sim().params.validate_effects(_effects(cfg, cfg.thermal.temp_start_c), prefix="dataset.thermal")
+    except ValueError as e:
+        raise DatasetConfigError(str(e)) from None
+
+
+# ---------------------------------------------------------------------------------------------------
+# The plant: real motor, references, effects
+
+
+def _rng(cfg: SensorDatasetConfig, *what: int) -> np.random.Generator:
+    return np.random.default_rng([int(cfg.seed), 0x5E45, *what])
+
+
+def real_motor(cfg: SensorDatasetConfig):
+    """The fixed "real" motor (sim.MotorParams) of this dataset's seed (the nominal one if disabled)."""
+    nominal = sim_config(cfg).motor
+    m = cfg.motor
+    if not m.enabled:
+        return dataclasses.replace(nominal, saturation=m.saturation)
+    r = _rng(cfg, 1)
+    f_rs, f_rr, f_lm = (r.uniform(*getattr(m, k)) for k in ("rs", "rr", "lm"))
+    f_j = math.exp(r.uniform(math.log(m.j[0]), math.log(m.j[1])))
+    return dataclasses.replace(
+        nominal, Rs=nominal.Rs * f_rs, Rr=nominal.Rr * f_rr, Lm=nominal.Lm * f_lm, J=nominal.J * f_j,
+        friction_viscous=r.uniform(0, m.friction_viscous_max), friction_coulomb=r.uniform(0, m.friction_coulomb_max),
+        saturation=m.saturation)
+
+
+def _effects(cfg: SensorDatasetConfig, temp_start_c: float):
+    th, dt = cfg.thermal, cfg.dead_time
+    return _sim().PlantEffects(
+        dead_time_v=dt.voltage_v if dt.enabled else 0.0, dead_time_band_a=dt.band_a,
+        thermal=th.enabled, temp_start_c=temp_start_c, temp_ambient_c=th.temp_ambient_c,
+        thermal_tau_s=th.tau_s, thermal_r_k_per_w=th.r_k_per_w)
+
+
+def references(cfg: SensorDatasetConfig, index: int):
+    """Knots (t_speed, speed, t_load, load) of experiment `index` (s, electrical rad/s, s, N*m)."""
+    op, dur = cfg.operating, float(cfg.duration_s)
+    t_nom = sim_config(cfg).motor.T_nom
+    r = _rng(cfg, 2, index)
+    n_hold = cfg.n_experiments - op.n_sweeps
+    two_pi = 2.0 * math.pi
+    t0 = min(op.start_ramp_s, 0.25 * dur)
+    if index < n_hold:  # one speed, evenly spread over the range across the fixed-speed experiments
+        f = op.speed_min_hz if n_hold == 1 else (
+            op.speed_min_hz + (op.speed_max_hz - op.speed_min_hz) * index / (n_hold - 1))
+        t_s, v_s = [0.0, t0, dur], [0.0, two_pi * f, two_pi * f]
+    else:  # triangle sweeps min -> max -> min after the start ramp
+        half = 0.5 * op.sweep_period_s
+        t_s, v_s = [0.0, t0], [0.0, two_pi * op.speed_min_hz]
+        up = True
+        while t_s[-1] < dur:
+            t_s.append(t_s[-1] + half)
+            v_s.append(two_pi * (op.speed_max_hz if up else op.speed_min_hz))
+            up = not up
+    # load plateaus: the levels in a seeded order, repeated to fill the experiment, first after the ramp
+    levels = np.asarray(op.load_levels, dtype=float)
+    n_plat = len(levels)
+    order = r.permutation(n_plat)
+    hold = max((dur - t0) / n_plat, 2.0 * op.load_ramp_s)
+    t_l, v_l = [0.0, t0], [0.0, 0.0]
+    k = 0
+    while t_l[-1] < dur:
+        frac = levels[order[k % n_plat]]
+        t_mid = t_l[-1] + 0.5 * hold
+        f_here = abs(float(np.interp(t_mid, t_s, v_s))) / two_pi
+        if f_here > op.constant_power_above_hz:  # a bench respects the motor's power rating
+            frac *= op.constant_power_above_hz / f_here
+        t_l += [t_l[-1] + op.load_ramp_s, t_l[-1] + hold]
+        v_l += [frac * t_nom, frac * t_nom]
+        k += 1
+    return np.array(t_s), np.array(v_s), np.array(t_l), np.array(v_l)
+
+
+def simulate_plant(cfg: SensorDatasetConfig, indices: list[int] | None = None):
+    """The clean logged data of the real motor with its plant effects.
+
+    Returns (out float32 (n, T, len(CHANNELS)), aux float64 (n, T, N_AUX): frame angle rad, winding
+    temperature degC, Rs, Rr ohm). With thermal chaining the experiments run one after the other.
+    """
+    sim = _sim()
+    from motorsweep.sim import kernel
+
+    indices = list(range(cfg.n_experiments)) if indices is None else list(indices)
+    sim_cfg = sim_config(cfg)
+    motor = real_motor(cfg)
+    refs = [references(cfg, i) for i in indices]
+    seeds = [_seed(cfg, i) for i in indices]
+    n, t = len(indices), sim.n_samples(sim_cfg, float(cfg.duration_s))
+    out = np.empty((n, t, len(CHANNELS)), dtype=np.float32)
+    aux = np.empty((n, t, kernel.N_AUX))
+    if cfg.thermal.enabled and cfg.thermal.chain:
+        temp = cfg.thermal.temp_start_c
+        for j in range(n):
+            out[j] = sim.simulate(sim_cfg, seeds[j:j + 1], float(cfg.duration_s), motors=[motor],
+                                  references=refs[j:j + 1], effects=[_effects(cfg, temp)],
+                                  aux_out=aux[j:j + 1])[0]
+            temp = float(aux[j, -1, kernel.A_TEMP])
+    else:
+        out[:] = sim.simulate(sim_cfg, seeds, float(cfg.duration_s), motors=[motor] * n, references=refs,
+                              effects=[_effects(cfg, cfg.thermal.temp_start_c)] * n, aux_out=aux)
+    return out, aux
+
+
+def _seed(cfg: SensorDatasetConfig, index: int) -> int:
+    from motorsweep.data.generate import experiment_seed
+
+    return experiment_seed(cfg.seed, index)
+
+
+# ---------------------------------------------------------------------------------------------------
+# The measurement chain
+
+
+def dq_to_abc(i_d: np.ndarray, i_q: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Phase currents (T, 3) from dq currents (T,) at frame angles theta (T,) rad (amplitude-invariant)."""
+    c, s = np.cos(theta), np.sin(theta)
+    i_al = i_d * c - i_q * s
+    i_be = i_d * s + i_q * c
+    h = 0.5 * math.sqrt(3.0)
+    return np.stack([i_al, -0.5 * i_al + h * i_be, -0.5 * i_al - h * i_be], axis=1)
+
+
+def abc_to_dq(i_abc: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """dq currents (T,), (T,) from phase currents (T, 3) at frame angles theta (T,) rad."""
+    a, b, c_ = i_abc[:, 0], i_abc[:, 1], i_abc[:, 2]
+    i_al = (2.0 / 3.0) * (a - 0.5 * (b + c_))
+    i_be = (b - c_) / math.sqrt(3.0)
+    c, s = np.cos(theta), np.sin(theta)
+    return i_al * c + i_be * s, -i_al * s + i_be * c
+
+
+def sensor_errors(cfg: SensorDatasetConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The bench's current sensors: gain errors (3,) and offsets (3,) A, phases a, b, c."""
+    cs = cfg.sensors.current_sensors
+    r = _rng(cfg, 3)
+    gains = r.uniform(-cs.gain_error_max, cs.gain_error_max, 3)
+    offsets = r.uniform(-cs.offset_max_a, cs.offset_max_a, 3)
+    if cs.gains is not None:
+        gains = np.asarray(cs.gains, dtype=float)
+    if cs.offsets_a is not None:
+        offsets = np.asarray(cs.offsets_a, dtype=float)
+    return gains, offsets
+
+
+def measurement_angle(x: np.ndarray, theta_end: np.ndarray, mode: str) -> np.ndarray:
+    """The frame angle of each logged row: the sample instant, or the middle of an averaged interval."""
+    if mode == "sample":
+        return theta_end
+    return theta_end - 0.5 * x[:, OMEGA_S].astype(np.float64) / SAMPLE_RATE_HZ
+
+
+def apply_sensors(cfg: SensorDatasetConfig, x: np.ndarray, aux: np.ndarray, index: int,
+                  phase_currents: dict | None = None) -> np.ndarray:
+    """The measurement chain (stages 4 to 9) on one experiment's clean log.
+
+    x: float32 (T, len(CHANNELS)) as simulated; aux: float64 (T, N_AUX) from the simulator.
+    Returns float32 (T, len(CHANNELS)); every stage off -> x unchanged. `phase_currents`, if a dict,
+    receives "abc" (T, 3): the phase currents after the ADC (for tests and plots).
+    """
+    from motorsweep.sim import kernel
+
+    st = cfg.sensors
+    rng = np.random.default_rng([int(cfg.seed), 0x5E45, 4, index])  # the noise of this experiment
+    y = x.astype(np.float64)
+    dt = 1.0 / SAMPLE_RATE_HZ
+    mode = sim_config(cfg).logging.mode
+    theta = measurement_angle(x, aux[:, kernel.A_THETA], mode)
+
+    if st.current_sensors.enabled or st.current_noise.enabled or st.current_adc.enabled:
+        i_abc = dq_to_abc(y[:, I_D], y[:, I_Q], theta)
+        if st.current_sensors.enabled:  # 4
+            g, o = sensor_errors(cfg)
+            i_abc = i_abc * (1.0 + g) + o
+        if st.current_noise.enabled:  # 5
+            i_abc = i_abc + rng.normal(0.0, st.current_noise.sigma_a, i_abc.shape)
+        if st.current_adc.enabled:  # 6
+            adc = st.current_adc
+            q = 2.0 * adc.range_a / 2**adc.bits
+            i_abc = np.clip(np.round(i_abc / q), -(2 ** (adc.bits - 1)), 2 ** (adc.bits - 1) - 1) * q
+        if phase_currents is not None:
+            phase_currents["abc"] = i_abc
+        y[:, I_D], y[:, I_Q] = abc_to_dq(i_abc, theta)
+
+    if st.speed_encoder.enabled:  # 7
+        enc = st.speed_encoder
+        n_p = sim_config(cfg).motor.pole_pairs
+        w = y[:, OMEGA_R]
+        pos = np.concatenate(([0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * dt))) / n_p  # mechanical rad
+        step = 2.0 * math.pi / enc.counts_per_rev
+        counts = np.floor(pos / step + rng.uniform())  # the encoder's phase at t = 0 is arbitrary
+        w_meas = np.empty_like(w)
+        w_meas[1:] = np.diff(counts) * step / dt * n_p
+        w_meas[0] = np.round(w[0] / (step / dt * n_p)) * (step / dt * n_p)
+        y[:, OMEGA_R] = w_meas + (rng.normal(0.0, enc.noise_rad_s, len(w)) if enc.noise_rad_s > 0 else 0.0)
+
+    if st.torque.enabled:  # 8
+        tq = st.torque
+        if tq.source == "estimate":
+            y[:, TORQUE] = torque_estimate(sim_config(cfg).motor, y[:, I_D], y[:, I_Q], sim_config(cfg).controller)
+        else:
+            a = 1.0 - math.exp(-2.0 * math.pi * tq.meter_bandwidth_hz * dt)
+            t_f = np.empty(len(y))
+            acc = y[0, TORQUE]
+            for k, v in enumerate(y[:, TORQUE]):  # first-order low-pass, one pass (T ~ 3e4)
+                acc += a * (v - acc)
+                t_f[k] = acc
+            y[:, TORQUE] = t_f + tq.meter_offset_nm + rng.normal(0.0, tq.meter_noise_nm, len(y))
+
+    if st.spikes.enabled:  # 9
+        sp = st.spikes
+        for ch, amp in sorted(sp.amplitude.items()):
+            hit = rng.random(len(y)) < sp.probability
+            y[hit, CHANNELS.index(ch)] += rng.uniform(-amp, amp, int(hit.sum()))
+    return y.astype(np.float32)
+
+
+def torque_estimate(motor, i_d: np.ndarray, i_q: np.ndarray, controller) -> np.ndarray:
+    """The drive's torque estimate with the nominal model, N*m (T,): 1.5 np (Lm/Lr) psi_est i_q, psi_est
+    the rotor-flux model psi' = (Lm i_d - psi) / tau_r on the measured i_d, from the flux reference."""
+    tau_r = motor.Lr / motor.Rr
+    a = 1.0 - math.exp(-1.0 / (SAMPLE_RATE_HZ * tau_r))
+    psi = np.empty(len(i_d))
+    p = controller.psi_ref
+    for k, v in enumerate(i_d):  # tau_r ~ 0.18 s >> 4 ms: the 250 Hz filter follows the drive's
+        p += a * (motor.Lm * v - p)
+        psi[k] = p
+    return 1.5 * motor.pole_pairs * (motor.Lm / motor.Lr) * psi * i_q
+
+
+# ---------------------------------------------------------------------------------------------------
+# The kind's hooks (generate.KINDS)
+
+
+def describe(cfg: SensorDatasetConfig) -> dict[str, Any]:
+    sim = _sim()
+    conf = dataclasses.asdict(cfg)
+    conf.pop("name")
+    g, o = sensor_errors(cfg)
+    return {
+        "kind": "sensor",
+        "sample_rate_hz": float(sim_config(cfg).logging.rate_hz),
+        "n_experiments": cfg.n_experiments,
+        "duration_s": float(cfg.duration_s),
+        "seed": cfg.seed,
+        "split": dataclasses.asdict(cfg.split),
+        "sim_version": sim.SIM_VERSION,
+        "sim_config": dataclasses.asdict(sim_config(cfg)),
+        "stages": list(STAGES),
+        "config": conf,
+        "real_motor": dataclasses.asdict(real_motor(cfg)),
+        "current_sensors": {"gain_errors": g.tolist(), "offsets_a": o.tolist()},
+    }
+
+
+def size(cfg: SensorDatasetConfig) -> tuple[int, float]:
+    return cfg.n_experiments, float(cfg.duration_s)
+
+
+def produce(cfg: SensorDatasetConfig, on_experiments: Callable[[int], None]) -> Iterator[tuple]:
+    """Yield (index, seed, array, split, meta) per stored experiment (fine-tune ones in two pieces)."""
+    from motorsweep.sim import kernel
+
+    out, aux = simulate_plant(cfg)
+    on_experiments(cfg.n_experiments)
+    if not np.isfinite(out).all():
+        raise DatasetError(f"the simulator produced non-finite values for dataset {cfg.name}; check "
+                           f"dataset.motor / dataset.sim")
+    labels = finetune_labels(cfg.n_experiments, cfg.split, cfg.seed)
+    i = 0
+    for k in range(cfg.n_experiments):
+        arr = apply_sensors(cfg, out[k], aux[k], k)
+        meta = {"condition": k, "temp_c": [round(float(aux[k, 0, kernel.A_TEMP]), 3),
+                                           round(float(aux[k, -1, kernel.A_TEMP]), 3)]}
+        for split, row, piece in split_pieces(arr, labels[k], cfg.split.val_tail):
+            yield i, _seed(cfg, k), piece, split, {**meta, "t0_s": row / SAMPLE_RATE_HZ}
+            i += 1
