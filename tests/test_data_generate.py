@@ -187,7 +187,7 @@ def test_manifest_records_what_made_the_data(tiny):
     (dict(n_experimnts=3), r"dataset.n_experimnts: Key 'n_experimnts' not in .*the keys are name, kind"),
     (dict(seed="abc"), r"dataset.seed: Value 'abc' .* could not be converted to Integer"),
     (dict(split={"train": 0.5, "val": 0.1, "test": 0.1}), r"fractions must be >= 0 and sum to 1"),
-    (dict(kind="recordings"), r"dataset.kind='recordings' is not available; kinds are sim"),
+    (dict(kind="video"), r"dataset.kind='video' is not available; kinds are sim, recordings, sensor"),
 ])
 def test_bad_configs_fail_with_one_line_naming_the_key(small, cfg, match):
     with pytest.raises(DatasetConfigError, match=match) as err:
@@ -196,7 +196,7 @@ def test_bad_configs_fail_with_one_line_naming_the_key(small, cfg, match):
 
 
 def test_unknown_dataset_name_lists_the_available_ones():
-    with pytest.raises(DatasetConfigError, match=r"unknown dataset 'tinny'; available: cpu, sim, tiny"):
+    with pytest.raises(DatasetConfigError, match=r"unknown dataset 'tinny'; available: cpu, recordings, sensor, sim, tiny"):
         load_dataset_config("tinny")
 
 
