@@ -1,0 +1,178 @@
+"""The report's figures, each as PNG and PDF, from the runs the tables selected.
+
+Only the few runs a figure draws have an artifact downloaded (one per panel): SC-SMAPE pairs from
+`eval/sc_smape_test.npz`, predictions from `eval/prediction_test.npz`. The metric-vs-window figure uses
+logged metrics only. A figure that has nothing to draw is not written; its `missing` text says why.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from motorsweep.metrics import draw_sc_smape
+from motorsweep.models import MODELS, label
+from motorsweep.report.collect import RunRecord
+from motorsweep.report.tables import DIAG, FINETUNE_HINT, Table
+from motorsweep.signals import SAMPLE_RATE_HZ, TARGETS, UNITS
+
+SC_SMAPE = "eval/sc_smape_test.npz"
+PREDICTION = "eval/prediction_test.npz"
+
+
+@dataclass
+class FigureResult:
+    """A written (or missing) figure: files are [png, pdf]; run_ids the runs drawn; notes what was skipped."""
+
+    key: str
+    title: str
+    caption: str
+    files: list[Path] = field(default_factory=list)
+    run_ids: list[str] = field(default_factory=list)
+    missing: str = ""
+    notes: list[str] = field(default_factory=list)
+
+
+def _save(fig: Figure, out_dir: Path, key: str, dpi: int = 150) -> list[Path]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = [out_dir / f"{key}.png", out_dir / f"{key}.pdf"]
+    for p in files:
+        fig.savefig(p, dpi=dpi)
+    fig.clear()
+    return files
+
+
+def _artifact(run_id: str, path: str, tmp: Path) -> dict[str, np.ndarray] | None:
+    """The arrays of a run's .npz artifact, or None when the run has none."""
+    from motorsweep import tracking
+
+    try:
+        local = tracking.download(run_id, path, tmp / run_id)
+    except Exception:  # no such artifact (an old run, a run without that split): the figure says so
+        return None
+    with np.load(local, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def _first_seed(runs: list[RunRecord]) -> list[RunRecord]:
+    return sorted(runs, key=lambda r: (r.seed if r.seed is not None else 1 << 30, -r.start_time))
+
+
+def sc_smape(key: str, title: str, used: dict[tuple[str, str], list[RunRecord]], out_dir: Path, tmp: Path,
+             hint: str) -> FigureResult:
+    """SC-SMAPE 2-D histograms, one column per target, one row per group (e.g. MSE vs TV-weighted MSE),
+    from the lowest-seed run of each (group, target) that has `eval/sc_smape_test.npz`."""
+    res = FigureResult(key, title, "Signal complexity of 100-sample windows of the true test signal against "
+                       "the SMAPE of the same window (log count per bin); one run per panel (lowest seed).")
+    pairs: dict[str, list[tuple[str, Any, Any]]] = {}
+    for (group, target), runs in used.items():
+        for run in _first_seed(runs):
+            arrays = _artifact(run.run_id, SC_SMAPE, tmp)
+            if arrays is not None and f"{target}/sc" in arrays:
+                pairs.setdefault(target, []).append((group, arrays[f"{target}/sc"], arrays[f"{target}/smape"]))
+                res.run_ids.append(run.run_id)
+                break
+        else:
+            if runs:
+                res.notes.append(f"{group}, {target}: no run with {SC_SMAPE}.")
+    if not pairs:
+        res.missing = f"no runs with SC-SMAPE pairs; {hint}."
+        return res
+    ordered = {t: pairs[t] for t in TARGETS if t in pairs}
+    res.files = _save(draw_sc_smape(ordered), out_dir, key)
+    return res
+
+
+def prediction(table2: Table, out_dir: Path, tmp: Path, model: str = DIAG) -> FigureResult:
+    """Predicted vs true signals over the first test experiment (the paper's Figure 5): per target, the
+    run of `model`'s Table 2 window and seed with the lowest validation criterion."""
+    res = FigureResult("fig_prediction", f"Predicted vs true signals, {label(model)}", "")
+    best = table2.extra.get("best", {}).get(model)
+    if not best:
+        res.missing = f"no complete {label(model)} cell in Table 2; run the `encdec` sweep."
+        return res
+    seed = min(best["seeds"], key=lambda s: s["criterion"])
+    res.caption = (f"{label(model)} at W = {best['window']} (seed {seed['seed']}, the lowest validation "
+                   f"SMAPE of Table 2's window), first test experiment, from {PREDICTION}.")
+    panels = []
+    for target in TARGETS:
+        run_id = seed["by_target"][target]
+        arrays = _artifact(run_id, PREDICTION, tmp)
+        names = [str(n) for n in arrays["targets"]] if arrays is not None else []
+        if target not in names:
+            res.notes.append(f"{target}: run {run_id} has no {PREDICTION} for it.")
+            continue
+        j = names.index(target)
+        panels.append((target, arrays["steps"], arrays["true"][:, j], arrays["pred"][:, j]))
+        res.run_ids.append(run_id)
+    if not panels:
+        res.missing = f"the selected runs have no {PREDICTION}."
+        return res
+    fig = Figure(figsize=(9, 2.4 * len(panels)), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, (target, steps, true, pred) in zip(axes, panels):
+        seconds = np.asarray(steps) / SAMPLE_RATE_HZ
+        ax.plot(seconds, true, lw=1.0, label="true")
+        ax.plot(seconds, pred, lw=1.0, ls="--", label="predicted")
+        ax.set_ylabel(f"{target} [{UNITS[target].replace('*', '·')}]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[0].set_title(f"{label(model)}, W = {best['window']}: first test experiment", fontsize=10)
+    axes[-1].set_xlabel("time in the experiment [s]")
+    res.files = _save(fig, out_dir, res.key)
+    return res
+
+
+def metric_vs_window(table2: Table, out_dir: Path) -> FigureResult:
+    """Each model's test SMAPE and R² (mean over targets and seeds) against the window, one line per model."""
+    res = FigureResult("fig_metric_window", "Test metrics against window size",
+                       "Test SMAPE and R², averaged over i_d, i_q, torque and seeds, for every window a model "
+                       "ran at (the Table 2 runs).")
+    curves = table2.extra.get("curves", {})
+    if not curves:
+        res.missing = "no complete Table 2 cell; run the `benchmarks` sweep."
+        return res
+    fig = Figure(figsize=(11, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2)
+    ticks = sorted({w for c in curves.values() for w in c})
+    for key in MODELS:
+        if key not in curves:
+            continue
+        windows = sorted(curves[key])
+        res.run_ids += [rid for w in windows for rid in curves[key][w]["runs"]]
+        style = "-" if MODELS[key].family != "encdec" else ":"
+        for ax, metric in zip(axes, ("smape", "r2")):
+            ax.plot(windows, [curves[key][w][metric] for w in windows], style, marker="o", ms=3,
+                    label=label(key))
+    for ax, name in zip(axes, ("test SMAPE [%]", "test R²")):
+        ax.set_xscale("log")
+        ax.set_xticks(ticks, [str(w) for w in ticks])  # the windows that ran, not powers of ten
+        ax.minorticks_off()
+        ax.set_xlabel("window W [samples]")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3, which="both")
+    axes[1].legend(fontsize=7, ncol=2, loc="best")
+    res.files = _save(fig, out_dir, res.key)
+    return res
+
+
+def all_figures(tables: dict[str, Table], out_dir: Path) -> list[FigureResult]:
+    """The four figures from the built tables (artifacts fetched into a temporary folder)."""
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        return [
+            sc_smape("fig_sc_smape_loss", "SC-SMAPE: MSE vs TV-weighted MSE (DiagBiRNN-Skip)",
+                     tables["table3"].extra["runs"], out_dir, tmp, "run the `loss` sweep"),
+            sc_smape("fig_sc_smape_finetune", "SC-SMAPE: simulated vs fine-tuned (sensor test split)",
+                     tables["table4"].extra["runs"], out_dir, tmp, FINETUNE_HINT),
+            prediction(tables["table2"], out_dir, tmp),
+            metric_vs_window(tables["table2"], out_dir),
+        ]
