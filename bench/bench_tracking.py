@@ -10,9 +10,11 @@ logging under 1 % of an epoch's time on the CPU-scale dataset.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import signal
 import socket
+import sqlite3
 import statistics
 import subprocess
 import sys
@@ -78,8 +80,9 @@ def bench_store(label: str, uri: str, repeats: int = 50) -> None:
 
 
 def start_server(folder: Path) -> tuple[subprocess.Popen, str]:
-    """`mlflow server` on a free port, on a SQLite file that `configure` created (so in WAL mode)."""
-    tracking.configure(f"sqlite:///{folder / 'server.db'}")
+    """`mlflow server` on a free port, its SQLite file put in WAL mode first (as `configure` does)."""
+    with contextlib.closing(sqlite3.connect(folder / "server.db")) as con:
+        con.execute("PRAGMA journal_mode=WAL")
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
