@@ -150,6 +150,10 @@ def _read_csv(file: Path, delimiter: str) -> dict[str, np.ndarray]:
     if not header or not any(h.strip() for h in header):
         raise DatasetError(f"{file}: empty file (no header row)")
     names = [h.strip() for h in header]
+    with open(file, encoding="utf-8-sig") as f:
+        has_rows = any(line.strip() for k, line in enumerate(f) if k > 0)
+    if not has_rows:
+        raise DatasetError(f"{file}: empty file (a header, no data rows)")
     # genfromtxt turns empty cells and text into NaN: the NaN check reports them with their row
     data = np.genfromtxt(file, delimiter=delimiter, skip_header=1, dtype=np.float64, ndmin=2,
                          encoding="utf-8", invalid_raise=False)
@@ -226,9 +230,9 @@ def read_columns(file: Path, cfg: RecordingsDatasetConfig) -> dict[str, np.ndarr
 # Checks and resampling
 
 
-def _column(cols: dict[str, np.ndarray], file: Path, name: str, channel: str) -> np.ndarray:
+def _column(cols: dict[str, np.ndarray], file: Path, name: str, what: str, key: str) -> np.ndarray:
     if name not in cols:
-        raise DatasetError(f"{file}: no column {name!r} for channel {channel} (dataset.columns.{channel}); "
+        raise DatasetError(f"{file}: no column {name!r} for {what} ({key}); "
                            f"the file's columns are: {', '.join(map(repr, cols))}")
     return cols[name]
 
@@ -240,16 +244,17 @@ def _check_finite(x: np.ndarray, file: Path, name: str, channel: str) -> None:
                            f"non-numeric values, the first at data row {int(np.argmax(bad))}")
 
 
-def _time_base(cols, file: Path, name: str, scale: float, what: str) -> np.ndarray:
-    t = _column(cols, file, name, what)
+def _time_base(cols, file: Path, name: str, scale: float, what: str, key: str) -> np.ndarray:
+    t = _column(cols, file, name, what, key)
     _check_finite(t, file, name, what)
     if len(t) < 2:
         raise DatasetError(f"{file}: time column {name!r} has {len(t)} sample(s); at least 2 are needed")
     d = np.diff(t)
     if (d <= 0).any():
         k = int(np.argmax(d <= 0)) + 1
-        raise DatasetError(f"{file}: time column {name!r} does not increase at data row {k} "
-                           f"({t[k]!r} after {t[k - 1]!r})")
+        label = f" ({what})" if what != "time" else ""
+        raise DatasetError(f"{file}: time column {name!r}{label} does not increase at data row {k} "
+                           f"({float(t[k]):.9g} after {float(t[k - 1]):.9g})")
     return t * scale
 
 
@@ -257,7 +262,7 @@ def channel_series(file: Path, cols: dict[str, np.ndarray], cfg: RecordingsDatas
     """{channel: (t seconds, values in stored units)} for every mapped channel, checked."""
     n_main = None
     if cfg.time_column is not None:
-        t_main = _time_base(cols, file, cfg.time_column, cfg.time_scale, "time")
+        t_main = _time_base(cols, file, cfg.time_column, cfg.time_scale, "time", "dataset.time_column")
         rate = 1.0 / float(np.median(np.diff(t_main)))
         if abs(rate - cfg.sample_rate_hz) > cfg.rate_tolerance * cfg.sample_rate_hz:
             raise DatasetError(
@@ -271,15 +276,15 @@ def channel_series(file: Path, cols: dict[str, np.ndarray], cfg: RecordingsDatas
     for ch, src in cfg.columns.items():
         if not src.column:
             continue
-        x = _column(cols, file, src.column, ch)
+        x = _column(cols, file, src.column, f"channel {ch}", f"dataset.columns.{ch}.column")
         if src.time:
-            t_raw = _column(cols, file, src.time, f"{ch}'s time")
+            t_raw = _column(cols, file, src.time, f"{ch}'s time", f"dataset.columns.{ch}.time")
             pad = np.isnan(t_raw)  # a shorter channel in a table: empty time cells are padding
             keep = ~pad
             if pad.any() and not pad[int(np.argmax(pad)):].all():
                 raise DatasetError(f"{file}: time column {src.time!r} ({ch}'s time) has empty cells "
                                    f"before its last value (data row {int(np.argmax(pad))})")
-            t = _time_base({src.time: t_raw[keep]}, file, src.time, cfg.time_scale, f"{ch}'s time")
+            t = _time_base({src.time: t_raw[keep]}, file, src.time, cfg.time_scale, f"{ch}'s time", "")
             x = x[keep] if len(x) == len(t_raw) else x
         else:
             if n_main is None:
