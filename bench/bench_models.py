@@ -10,7 +10,9 @@ Prints the forward+backward time (median over --reps after one warm-up) of
 
 then the four diagonal skip RNNs alone (fast vs step by step), and the forward+backward throughput of all
 14 models. Repetitions of the three networks are interleaved, so a load change on a shared machine hits
-them alike; the load average is printed with the numbers.
+them alike; the load average is printed with the numbers. On a machine whose cores other processes share,
+every number moves by several times from run to run (2-thread OpenMP regions wait for a descheduled
+thread): compare the ratios, and only between runs at a similar load.
 """
 
 from __future__ import annotations

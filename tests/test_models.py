@@ -154,6 +154,7 @@ def test_families_and_labels():
     [
         ({"name": "cnn_shallow", "kernal": [3]}, "kernal"),  # a typo names the key
         ({"name": "rnn_shallow", "hidden_size": "big"}, "hidden_size"),  # wrong type names the key
+        ({"name": "cnn_shallow", "kernels": ["a", 7, 5]}, r"kernels\[0\]"),
         ({"name": "transformer"}, "unknown model 'transformer'.*encdec_diag_birnn_skip"),
         ({"hidden": [1]}, "no 'name'.*ffnn_shallow"),
         ({"name": "encdec_skip", "skip": "dense"}, "skip must be one of"),
