@@ -29,8 +29,15 @@ COLUMNS = {
     "omega_s": {"column": "fs [Hz]", "scale": TWO_PI},
     "torque": {"column": "M [%]", "scale": T_NOM / 100.0, "time": "t_M [ms]"},
 }
-SOURCE = {"u_d": "Ud (V)", "u_q": "Uq (V)", "i_d": "Id/A", "i_q": "Iq/A", "omega_r": "n [Hz]",
-          "omega_s": "fs [Hz]", "torque": "M [%]"}
+SOURCE = {
+    "u_d": "Ud (V)",
+    "u_q": "Uq (V)",
+    "i_d": "Id/A",
+    "i_q": "Iq/A",
+    "omega_r": "n [Hz]",
+    "omega_s": "fs [Hz]",
+    "torque": "M [%]",
+}
 TO_RAW = {"omega_r": 1 / TWO_PI, "omega_s": 1 / TWO_PI, "torque": 100.0 / T_NOM}
 
 
@@ -82,8 +89,16 @@ def write_parquet(path, cols):
 
 
 def config(folder, **over):
-    cfg = {"kind": "recordings", "name": "rec", "path": str(folder), "glob": "*", "sample_rate_hz": 500.0,
-           "time_column": "Zeit [ms]", "time_scale": 1e-3, "columns": COLUMNS}
+    cfg = {
+        "kind": "recordings",
+        "name": "rec",
+        "path": str(folder),
+        "glob": "*",
+        "sample_rate_hz": 500.0,
+        "time_column": "Zeit [ms]",
+        "time_scale": 1e-3,
+        "columns": COLUMNS,
+    }
     cfg.update(over)
     return dataset_config(cfg)
 
@@ -129,8 +144,10 @@ def test_no_time_column_uses_the_declared_rate_and_refs_can_be_zero(tmp_path):
     del cols["t_M [ms]"], cols["Zeit [ms]"]
     write_csv(tmp_path / "a.csv", cols)
     columns = {**COLUMNS, "torque": {**COLUMNS["torque"], "time": None}}
-    arr, _ = load_recording(tmp_path / "a.csv", config(tmp_path, time_column=None, sample_rate_hz=250.0,
-                                                         columns=columns, refs_fill="zero"))
+    arr, _ = load_recording(
+        tmp_path / "a.csv",
+        config(tmp_path, time_column=None, sample_rate_hz=250.0, columns=columns, refs_fill="zero"),
+    )
     t = np.arange(500) / 250.0
     np.testing.assert_allclose(arr[:, CHANNELS.index("torque")], truth("torque", t), atol=1e-4)
     assert not arr[:, CHANNELS.index("speed_ref")].any() and not arr[:, CHANNELS.index("load_ref")].any()
@@ -156,12 +173,22 @@ def _repeat_time(c):
     c["Zeit [ms]"][42] = c["Zeit [ms]"][41]
 
 
-@pytest.mark.parametrize("edit, match", [
-    (lambda c: c.pop("Iq/A"), r"bad\.csv: no column 'Iq/A' for channel i_q \(dataset.columns.i_q.column\); the file's columns are: 'Zeit \[ms\]'"),
-    (_nan_at_17, r"bad\.csv: column 'Id/A' \(i_d\) has 1 NaN, infinite or non-numeric values, the first at "
-                 r"data row 17"),
-    (_repeat_time, r"bad\.csv: time column 'Zeit \[ms\]' does not increase at data row 42"),
-])
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (
+            lambda c: c.pop("Iq/A"),
+            r"bad\.csv: no column 'Iq/A' for channel i_q \(dataset.columns.i_q.column\); "
+            r"the file's columns are: 'Zeit \[ms\]'",
+        ),
+        (
+            _nan_at_17,
+            r"bad\.csv: column 'Id/A' \(i_d\) has 1 NaN, infinite or non-numeric values, the first at "
+            r"data row 17",
+        ),
+        (_repeat_time, r"bad\.csv: time column 'Zeit \[ms\]' does not increase at data row 42"),
+    ],
+)
 def test_bad_csv_names_file_and_column(tmp_path, edit, match):
     file = _bad_csv(tmp_path, edit=edit)
     with pytest.raises(DatasetError, match=match):
@@ -170,8 +197,11 @@ def test_bad_csv_names_file_and_column(tmp_path, edit, match):
 
 def test_rate_far_from_declared_says_measured_and_declared(tmp_path):
     file = _bad_csv(tmp_path)
-    with pytest.raises(DatasetError, match=r"bad\.csv: time column 'Zeit \[ms\]' gives a sample rate of 500 Hz, "
-                                           r"the config declares 250 Hz"):
+    with pytest.raises(
+        DatasetError,
+        match=r"bad\.csv: time column 'Zeit \[ms\]' gives a sample rate of 500 Hz, "
+        r"the config declares 250 Hz",
+    ):
         load_recording(file, config(tmp_path, sample_rate_hz=250.0))
     with pytest.raises(DatasetError, match=r"sample rate of 0\.5 Hz.*time_scale=1"):  # ms read as s
         load_recording(file, config(tmp_path, time_scale=1.0))
@@ -186,7 +216,9 @@ def test_infinite_value_in_parquet_and_own_time_base_checked(tmp_path):
     cols = raw_columns()
     cols["t_M [ms]"][3] = 0.0
     write_mat(tmp_path / "t.mat", cols)
-    with pytest.raises(DatasetError, match=r"t\.mat: time column 't_M_ms' \(torque's time\) does not increase"):
+    with pytest.raises(
+        DatasetError, match=r"t\.mat: time column 't_M_ms' \(torque's time\) does not increase"
+    ):
         load_recording(tmp_path / "t.mat", mat_config(tmp_path))
 
 
@@ -202,8 +234,11 @@ def test_empty_files_and_unknown_extension(tmp_path):
         load_recording(tmp_path / "header.csv", cfg)
     with pytest.raises(DatasetError, match=r"none\.parquet: empty file"):
         load_recording(tmp_path / "none.parquet", cfg)
-    with pytest.raises(DatasetError, match=r"notes\.txt: unknown extension '\.txt'; motorsweep reads \.mat, "
-                                           r"\.csv, \.parquet"):
+    with pytest.raises(
+        DatasetError,
+        match=r"notes\.txt: unknown extension '\.txt'; motorsweep reads \.mat, "
+        r"\.csv, \.parquet",
+    ):
         load_recording(tmp_path / "notes.txt", cfg)
 
 
@@ -243,8 +278,9 @@ def test_import_writes_a_dataset_keyed_by_the_files_content(tmp_path):
     folder = tmp_path / "in"
     folder.mkdir()
     for k in range(5):
-        (write_csv, write_mat, write_parquet)[k % 3](folder / f"r{k}.{('csv', 'mat', 'parquet')[k % 3]}",
-                                                      raw_columns())
+        (write_csv, write_mat, write_parquet)[k % 3](
+            folder / f"r{k}.{('csv', 'mat', 'parquet')[k % 3]}", raw_columns()
+        )
     # one column map for every format: the .mat names differ, so read the mat files with their own config
     for p in folder.glob("*.mat"):
         p.unlink()

@@ -124,11 +124,14 @@ def validate(cfg: RecordingsDatasetConfig) -> None:
     for ch in REQUIRED:
         src = cfg.columns.get(ch)
         if src is None or not src.column:
-            raise DatasetConfigError(f"dataset.columns.{ch}.column: every one of {', '.join(REQUIRED)} needs "
-                                     f"a source column")
+            raise DatasetConfigError(
+                f"dataset.columns.{ch}.column: every one of {', '.join(REQUIRED)} needs a source column"
+            )
     for ch, src in cfg.columns.items():
         if not (math.isfinite(src.scale) and math.isfinite(src.offset)) or src.scale == 0:
-            raise DatasetConfigError(f"dataset.columns.{ch}: scale must be finite and non-zero, offset finite")
+            raise DatasetConfigError(
+                f"dataset.columns.{ch}: scale must be finite and non-zero, offset finite"
+            )
     validate_split(cfg.split)
 
 
@@ -155,8 +158,15 @@ def _read_csv(file: Path, delimiter: str) -> dict[str, np.ndarray]:
     if not has_rows:
         raise DatasetError(f"{file}: empty file (a header, no data rows)")
     # genfromtxt turns empty cells and text into NaN: the NaN check reports them with their row
-    data = np.genfromtxt(file, delimiter=delimiter, skip_header=1, dtype=np.float64, ndmin=2,
-                         encoding="utf-8", invalid_raise=False)
+    data = np.genfromtxt(
+        file,
+        delimiter=delimiter,
+        skip_header=1,
+        dtype=np.float64,
+        ndmin=2,
+        encoding="utf-8",
+        invalid_raise=False,
+    )
     if data.size == 0:
         raise DatasetError(f"{file}: empty file (a header, no data rows)")
     if data.shape[1] != len(names):
@@ -176,8 +186,10 @@ def _read_mat(file: Path, struct: str | None) -> dict[str, np.ndarray]:
     top = {k: v for k, v in m.items() if not k.startswith("__")}
     if struct is not None:
         if not isinstance(top.get(struct), dict):
-            raise DatasetError(f"{file}: no struct variable {struct!r} (dataset.mat_struct); its variables "
-                               f"are {', '.join(top) or 'none'}")
+            raise DatasetError(
+                f"{file}: no struct variable {struct!r} (dataset.mat_struct); its variables "
+                f"are {', '.join(top) or 'none'}"
+            )
         top = top[struct]
     out = {}
     for k, v in top.items():
@@ -187,8 +199,10 @@ def _read_mat(file: Path, struct: str | None) -> dict[str, np.ndarray]:
         if a.dtype.kind in "biuf" and a.size > 0:
             out[k] = a.astype(np.float64).ravel()
     if not out:
-        raise DatasetError(f"{file}: empty file (no numeric variables"
-                           + ("; set dataset.mat_struct to read a struct's fields)" if struct is None else ")"))
+        raise DatasetError(
+            f"{file}: empty file (no numeric variables"
+            + ("; set dataset.mat_struct to read a struct's fields)" if struct is None else ")")
+        )
     return out
 
 
@@ -215,8 +229,10 @@ def read_columns(file: Path, cfg: RecordingsDatasetConfig) -> dict[str, np.ndarr
     file = Path(file)
     ext = file.suffix.lower()
     if ext not in FORMATS:
-        raise DatasetError(f"{file}: unknown extension {file.suffix!r}; motorsweep reads {', '.join(FORMATS)} "
-                           f"(narrow dataset.glob={cfg.glob!r} to leave other files out)")
+        raise DatasetError(
+            f"{file}: unknown extension {file.suffix!r}; motorsweep reads {', '.join(FORMATS)} "
+            f"(narrow dataset.glob={cfg.glob!r} to leave other files out)"
+        )
     if file.stat().st_size == 0:
         raise DatasetError(f"{file}: empty file (0 bytes)")
     if ext == ".csv":
@@ -232,16 +248,20 @@ def read_columns(file: Path, cfg: RecordingsDatasetConfig) -> dict[str, np.ndarr
 
 def _column(cols: dict[str, np.ndarray], file: Path, name: str, what: str, key: str) -> np.ndarray:
     if name not in cols:
-        raise DatasetError(f"{file}: no column {name!r} for {what} ({key}); "
-                           f"the file's columns are: {', '.join(map(repr, cols))}")
+        raise DatasetError(
+            f"{file}: no column {name!r} for {what} ({key}); "
+            f"the file's columns are: {', '.join(map(repr, cols))}"
+        )
     return cols[name]
 
 
 def _check_finite(x: np.ndarray, file: Path, name: str, channel: str) -> None:
     bad = ~np.isfinite(x)
     if bad.any():
-        raise DatasetError(f"{file}: column {name!r} ({channel}) has {int(bad.sum())} NaN, infinite or "
-                           f"non-numeric values, the first at data row {int(np.argmax(bad))}")
+        raise DatasetError(
+            f"{file}: column {name!r} ({channel}) has {int(bad.sum())} NaN, infinite or "
+            f"non-numeric values, the first at data row {int(np.argmax(bad))}"
+        )
 
 
 def _time_base(cols, file: Path, name: str, scale: float, what: str, key: str) -> np.ndarray:
@@ -253,8 +273,10 @@ def _time_base(cols, file: Path, name: str, scale: float, what: str, key: str) -
     if (d <= 0).any():
         k = int(np.argmax(d <= 0)) + 1
         label = f" ({what})" if what != "time" else ""
-        raise DatasetError(f"{file}: time column {name!r}{label} does not increase at data row {k} "
-                           f"({float(t[k]):.9g} after {float(t[k - 1]):.9g})")
+        raise DatasetError(
+            f"{file}: time column {name!r}{label} does not increase at data row {k} "
+            f"({float(t[k]):.9g} after {float(t[k - 1]):.9g})"
+        )
     return t * scale
 
 
@@ -281,9 +303,11 @@ def channel_series(file: Path, cols: dict[str, np.ndarray], cfg: RecordingsDatas
             t_raw = _column(cols, file, src.time, f"{ch}'s time", f"dataset.columns.{ch}.time")
             pad = np.isnan(t_raw)  # a shorter channel in a table: empty time cells are padding
             keep = ~pad
-            if pad.any() and not pad[int(np.argmax(pad)):].all():
-                raise DatasetError(f"{file}: time column {src.time!r} ({ch}'s time) has empty cells "
-                                   f"before its last value (data row {int(np.argmax(pad))})")
+            if pad.any() and not pad[int(np.argmax(pad)) :].all():
+                raise DatasetError(
+                    f"{file}: time column {src.time!r} ({ch}'s time) has empty cells "
+                    f"before its last value (data row {int(np.argmax(pad))})"
+                )
             t = _time_base({src.time: t_raw[keep]}, file, src.time, cfg.time_scale, f"{ch}'s time", "")
             x = x[keep] if len(x) == len(t_raw) else x
         else:
@@ -291,8 +315,10 @@ def channel_series(file: Path, cols: dict[str, np.ndarray], cfg: RecordingsDatas
                 n_main = len(x) if t_main is None else len(t_main)
             t = t_main if t_main is not None else np.arange(len(x)) / cfg.sample_rate_hz
         if len(x) != len(t):
-            raise DatasetError(f"{file}: column {src.column!r} ({ch}) has {len(x)} values for {len(t)} "
-                               f"times of its time base")
+            raise DatasetError(
+                f"{file}: column {src.column!r} ({ch}) has {len(x)} values for {len(t)} "
+                f"times of its time base"
+            )
         _check_finite(x, file, src.column, ch)
         series[ch] = (t, x * src.scale + src.offset)
     return series
@@ -308,8 +334,9 @@ def resample(series: dict, file: Path, rate_hz: float = SAMPLE_RATE_HZ) -> np.nd
     n = int(math.floor((t1 - t0) * rate_hz + 1e-9)) + 1 if t1 >= t0 else 0
     if n < 2:
         spans = ", ".join(f"{ch} {t[0]:.6g}..{t[-1]:.6g} s" for ch, (t, _) in series.items())
-        raise DatasetError(f"{file}: the channels' time bases overlap for less than two samples at "
-                           f"{rate_hz:g} Hz ({spans})")
+        raise DatasetError(
+            f"{file}: the channels' time bases overlap for less than two samples at {rate_hz:g} Hz ({spans})"
+        )
     grid = t0 + np.arange(n) / rate_hz
     out = np.full((n, len(CHANNELS)), np.nan)
     for ch, (t, x) in series.items():
@@ -333,7 +360,7 @@ def load_recording(file: Path, cfg: RecordingsDatasetConfig) -> tuple[np.ndarray
 
 
 def finetune_labels(n: int, split: FinetuneSplit, seed: int) -> list[str]:
-    """"train" (fine-tune) or "test" per experiment: round(finetune x n), at least 1, by a seeded shuffle."""
+    """ "train" (fine-tune) or "test" per experiment: round(finetune x n), at least 1, by a seeded shuffle."""
     n_ft = min(n, max(1, int(round(split.finetune * n))))
     order = np.random.default_rng([int(seed), 0xF7]).permutation(n)
     labels = ["test"] * n
@@ -364,8 +391,10 @@ def folder(cfg: RecordingsDatasetConfig) -> Path:
 def source_files(cfg: RecordingsDatasetConfig) -> list[Path]:
     d = folder(cfg)
     if not d.is_dir():
-        raise DatasetError(f"no recordings folder {d} (dataset.path={cfg.path!r}); put the files there or "
-                           f"point dataset.path at them")
+        raise DatasetError(
+            f"no recordings folder {d} (dataset.path={cfg.path!r}); put the files there or "
+            f"point dataset.path at them"
+        )
     files = sorted(p for p in d.glob(cfg.glob) if p.is_file() and not p.name.startswith("."))
     if not files:
         raise DatasetError(f"no file in {d} matches dataset.glob={cfg.glob!r}")

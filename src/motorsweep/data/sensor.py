@@ -59,7 +59,9 @@ from motorsweep.data.recordings import FinetuneSplit, finetune_labels, split_pie
 from motorsweep.data.store import DatasetConfigError, DatasetError
 from motorsweep.signals import CHANNELS, SAMPLE_RATE_HZ
 
-I_D, I_Q, OMEGA_R, OMEGA_S, TORQUE = (CHANNELS.index(c) for c in ("i_d", "i_q", "omega_r", "omega_s", "torque"))
+I_D, I_Q, OMEGA_R, OMEGA_S, TORQUE = (
+    CHANNELS.index(c) for c in ("i_d", "i_q", "omega_r", "omega_s", "torque")
+)
 U_D, U_Q = CHANNELS.index("u_d"), CHANNELS.index("u_q")
 
 
@@ -171,7 +173,8 @@ class Spikes:
     enabled: bool = True
     probability: float = 2e-4  # per sample and channel
     amplitude: dict[str, float] = field(
-        default_factory=lambda: {"i_d": 4.0, "i_q": 4.0, "omega_r": 20.0, "torque": 8.0})
+        default_factory=lambda: {"i_d": 4.0, "i_q": 4.0, "omega_r": 20.0, "torque": 8.0}
+    )
 
 
 @dataclass
@@ -184,8 +187,17 @@ class SensorStages:
     spikes: Spikes = field(default_factory=Spikes)
 
 
-STAGES = ("motor", "thermal", "dead_time", "current_sensors", "current_noise", "current_adc",
-          "speed_encoder", "torque", "spikes")  # the fixed order (module docstring)
+STAGES = (
+    "motor",
+    "thermal",
+    "dead_time",
+    "current_sensors",
+    "current_noise",
+    "current_adc",
+    "speed_encoder",
+    "torque",
+    "spikes",
+)  # the fixed order (module docstring)
 
 
 def _default_sim() -> dict[str, Any]:
@@ -235,22 +247,27 @@ def validate(cfg: SensorDatasetConfig) -> None:
     for k in ("rs", "rr", "lm", "j"):
         lo_hi = getattr(m, k)
         if len(lo_hi) != 2 or not 0 < lo_hi[0] <= lo_hi[1]:
-            raise DatasetConfigError(f"dataset.motor.{k}={lo_hi}: a [low, high] factor range, 0 < low <= high")
+            raise DatasetConfigError(
+                f"dataset.motor.{k}={lo_hi}: a [low, high] factor range, 0 < low <= high"
+            )
     if not 0 <= op.n_sweeps <= cfg.n_experiments:
         raise DatasetConfigError(f"dataset.operating.n_sweeps={op.n_sweeps}: 0 .. n_experiments")
     if not 0 < op.speed_min_hz <= op.speed_max_hz or not op.load_levels:
         raise DatasetConfigError("dataset.operating: need 0 < speed_min_hz <= speed_max_hz and load_levels")
     if cfg.sensors.torque.source not in ("estimate", "meter"):
-        raise DatasetConfigError(f"dataset.sensors.torque.source={cfg.sensors.torque.source!r}: "
-                                 f"'estimate' or 'meter'")
+        raise DatasetConfigError(
+            f"dataset.sensors.torque.source={cfg.sensors.torque.source!r}: 'estimate' or 'meter'"
+        )
     unknown = sorted(set(cfg.sensors.spikes.amplitude) - set(CHANNELS))
     if unknown:
-        raise DatasetConfigError(f"dataset.sensors.spikes.amplitude has {unknown}; channels are "
-                                 f"{', '.join(CHANNELS)}")
+        raise DatasetConfigError(
+            f"dataset.sensors.spikes.amplitude has {unknown}; channels are {', '.join(CHANNELS)}"
+        )
     adc = cfg.sensors.current_adc
     if not (1 <= adc.bits <= 24 and adc.range_a > 0):
-        raise DatasetConfigError(f"dataset.sensors.current_adc: bits in 1..24 and range_a > 0 "
-                                 f"(got {adc.bits}, {adc.range_a})")
+        raise DatasetConfigError(
+            f"dataset.sensors.current_adc: bits in 1..24 and range_a > 0 (got {adc.bits}, {adc.range_a})"
+        )
     for k in ("gains", "offsets_a"):
         v = getattr(cfg.sensors.current_sensors, k)
         if v is not None and len(v) != 3:
@@ -280,17 +297,28 @@ def real_motor(cfg: SensorDatasetConfig):
     f_rs, f_rr, f_lm = (r.uniform(*getattr(m, k)) for k in ("rs", "rr", "lm"))
     f_j = math.exp(r.uniform(math.log(m.j[0]), math.log(m.j[1])))
     return dataclasses.replace(
-        nominal, Rs=nominal.Rs * f_rs, Rr=nominal.Rr * f_rr, Lm=nominal.Lm * f_lm, J=nominal.J * f_j,
-        friction_viscous=r.uniform(0, m.friction_viscous_max), friction_coulomb=r.uniform(0, m.friction_coulomb_max),
-        saturation=m.saturation)
+        nominal,
+        Rs=nominal.Rs * f_rs,
+        Rr=nominal.Rr * f_rr,
+        Lm=nominal.Lm * f_lm,
+        J=nominal.J * f_j,
+        friction_viscous=r.uniform(0, m.friction_viscous_max),
+        friction_coulomb=r.uniform(0, m.friction_coulomb_max),
+        saturation=m.saturation,
+    )
 
 
 def _effects(cfg: SensorDatasetConfig, temp_start_c: float):
     th, dt = cfg.thermal, cfg.dead_time
     return _sim().PlantEffects(
-        dead_time_v=dt.voltage_v if dt.enabled else 0.0, dead_time_band_a=dt.band_a,
-        thermal=th.enabled, temp_start_c=temp_start_c, temp_ambient_c=th.temp_ambient_c,
-        thermal_tau_s=th.tau_s, thermal_r_k_per_w=th.r_k_per_w)
+        dead_time_v=dt.voltage_v if dt.enabled else 0.0,
+        dead_time_band_a=dt.band_a,
+        thermal=th.enabled,
+        temp_start_c=temp_start_c,
+        temp_ambient_c=th.temp_ambient_c,
+        thermal_tau_s=th.tau_s,
+        thermal_r_k_per_w=th.r_k_per_w,
+    )
 
 
 def references(cfg: SensorDatasetConfig, index: int):
@@ -302,8 +330,11 @@ def references(cfg: SensorDatasetConfig, index: int):
     two_pi = 2.0 * math.pi
     t0 = min(op.start_ramp_s, 0.25 * dur)
     if index < n_hold:  # one speed, evenly spread over the range across the fixed-speed experiments
-        f = op.speed_min_hz if n_hold == 1 else (
-            op.speed_min_hz + (op.speed_max_hz - op.speed_min_hz) * index / (n_hold - 1))
+        f = (
+            op.speed_min_hz
+            if n_hold == 1
+            else (op.speed_min_hz + (op.speed_max_hz - op.speed_min_hz) * index / (n_hold - 1))
+        )
         t_s, v_s = [0.0, t0, dur], [0.0, two_pi * f, two_pi * f]
     else:  # triangle sweeps min -> max -> min after the start ramp
         half = 0.5 * op.sweep_period_s
@@ -352,13 +383,26 @@ def simulate_plant(cfg: SensorDatasetConfig, indices: list[int] | None = None):
     if cfg.thermal.enabled and cfg.thermal.chain:
         temp = cfg.thermal.temp_start_c
         for j in range(n):
-            out[j] = sim.simulate(sim_cfg, seeds[j:j + 1], float(cfg.duration_s), motors=[motor],
-                                  references=refs[j:j + 1], effects=[_effects(cfg, temp)],
-                                  aux_out=aux[j:j + 1])[0]
+            out[j] = sim.simulate(
+                sim_cfg,
+                seeds[j : j + 1],
+                float(cfg.duration_s),
+                motors=[motor],
+                references=refs[j : j + 1],
+                effects=[_effects(cfg, temp)],
+                aux_out=aux[j : j + 1],
+            )[0]
             temp = float(aux[j, -1, kernel.A_TEMP])
     else:
-        out[:] = sim.simulate(sim_cfg, seeds, float(cfg.duration_s), motors=[motor] * n, references=refs,
-                              effects=[_effects(cfg, cfg.thermal.temp_start_c)] * n, aux_out=aux)
+        out[:] = sim.simulate(
+            sim_cfg,
+            seeds,
+            float(cfg.duration_s),
+            motors=[motor] * n,
+            references=refs,
+            effects=[_effects(cfg, cfg.thermal.temp_start_c)] * n,
+            aux_out=aux,
+        )
     return out, aux
 
 
@@ -410,8 +454,9 @@ def measurement_angle(x: np.ndarray, theta_end: np.ndarray, mode: str) -> np.nda
     return theta_end - 0.5 * x[:, OMEGA_S].astype(np.float64) / SAMPLE_RATE_HZ
 
 
-def apply_sensors(cfg: SensorDatasetConfig, x: np.ndarray, aux: np.ndarray, index: int,
-                  phase_currents: dict | None = None) -> np.ndarray:
+def apply_sensors(
+    cfg: SensorDatasetConfig, x: np.ndarray, aux: np.ndarray, index: int, phase_currents: dict | None = None
+) -> np.ndarray:
     """The measurement chain (stages 4 to 9) on one experiment's clean log.
 
     x: float32 (T, len(CHANNELS)) as simulated; aux: float64 (T, N_AUX) from the simulator.
@@ -457,7 +502,9 @@ def apply_sensors(cfg: SensorDatasetConfig, x: np.ndarray, aux: np.ndarray, inde
     if st.torque.enabled:  # 8
         tq = st.torque
         if tq.source == "estimate":
-            y[:, TORQUE] = torque_estimate(sim_config(cfg).motor, y[:, I_D], y[:, I_Q], sim_config(cfg).controller)
+            y[:, TORQUE] = torque_estimate(
+                sim_config(cfg).motor, y[:, I_D], y[:, I_Q], sim_config(cfg).controller
+            )
         else:
             a = 1.0 - math.exp(-2.0 * math.pi * tq.meter_bandwidth_hz * dt)
             t_f = np.empty(len(y))
@@ -524,14 +571,18 @@ def produce(cfg: SensorDatasetConfig, on_experiments: Callable[[int], None]) -> 
     out, aux = simulate_plant(cfg)
     on_experiments(cfg.n_experiments)
     if not np.isfinite(out).all():
-        raise DatasetError(f"the simulator produced non-finite values for dataset {cfg.name}; check "
-                           f"dataset.motor / dataset.sim")
+        raise DatasetError(
+            f"the simulator produced non-finite values for dataset {cfg.name}; check "
+            f"dataset.motor / dataset.sim"
+        )
     labels = finetune_labels(cfg.n_experiments, cfg.split, cfg.seed)
     i = 0
     for k in range(cfg.n_experiments):
         arr = apply_sensors(cfg, out[k], aux[k], k)
-        meta = {"condition": k, "temp_c": [round(float(aux[k, 0, kernel.A_TEMP]), 3),
-                                           round(float(aux[k, -1, kernel.A_TEMP]), 3)]}
+        meta = {
+            "condition": k,
+            "temp_c": [round(float(aux[k, 0, kernel.A_TEMP]), 3), round(float(aux[k, -1, kernel.A_TEMP]), 3)],
+        }
         for split, row, piece in split_pieces(arr, labels[k], cfg.split.val_tail):
             yield i, _seed(cfg, k), piece, split, {**meta, "t0_s": row / SAMPLE_RATE_HZ}
             i += 1
