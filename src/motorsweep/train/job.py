@@ -72,6 +72,40 @@ def load_run_model(run_id: str, device: torch.device | str = "cpu"):
     return model.to(device), normaliser, spec
 
 
+def resolve_init_from(cfg: dict) -> str | None:
+    """The run id that `init_from` names.
+
+    `init_from` is a run id, or `dataset:NAME`: the newest finished training run of the same model,
+    window, loss, target and seed on dataset NAME that did not start from another run (what a sweep file
+    can name before that run exists, e.g. the finetune sweep's `init_from: dataset:cpu`).
+    """
+    ref = cfg.get("init_from")
+    if not ref or not str(ref).startswith("dataset:"):
+        return ref
+    source = str(ref).split(":", 1)[1]
+    want = {
+        "model": cfg["model"]["name"],
+        "window": str(cfg["window"]),
+        "loss": cfg["loss"]["name"],
+        "target": cfg["target"],
+        "seed": str(cfg["seed"]),
+        "dataset": source,
+        "mode": "train",
+    }
+    query = " and ".join(f"tags.`motorsweep.{k}` = '{v}'" for k, v in want.items())
+    runs = [
+        r
+        for r in tracking.runs_frame(cfg["mlflow"]["experiment"], filter_string=query)
+        if r["status"] == "FINISHED" and "motorsweep.init_from" not in r["tags"]
+    ]
+    if not runs:
+        raise ValueError(
+            f"init_from={ref}: no finished training run of {run_name(cfg)} with loss "
+            f"{want['loss']} on dataset {source!r}; train it first (e.g. +sweep=loss)"
+        )
+    return runs[0]["run_id"]  # newest first
+
+
 def _flat_scores(split: str, scores) -> dict[str, float]:
     out = {}
     for target, values in scores.metrics.items():
@@ -113,11 +147,12 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
     device = pick_device(tcfg.device)
     ds = ensure_dataset(cfg["dataset"])
 
-    if cfg.get("init_from"):
-        model, normaliser, spec = load_run_model(cfg["init_from"], device)
+    init_run = resolve_init_from(cfg)
+    if init_run:
+        model, normaliser, spec = load_run_model(init_run, device)
         if spec["window"] != cfg["window"] or spec["model"]["name"] != cfg["model"]["name"]:
             raise ValueError(
-                f"init_from={cfg['init_from']} is a {spec['model']['name']} at window "
+                f"init_from={init_run} is a {spec['model']['name']} at window "
                 f"{spec['window']}; this run asks for {cfg['model']['name']} at {cfg['window']}"
             )
     else:
@@ -142,8 +177,10 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
     }
     if cfg.get("sweep"):
         tags["motorsweep.sweep"] = str(cfg["sweep"])
-    if cfg.get("init_from"):
-        tags["motorsweep.init_from"] = cfg["init_from"]
+    if init_run:
+        tags["motorsweep.init_from"] = init_run
+        if init_run != cfg["init_from"]:
+            tags["motorsweep.init_from_ref"] = str(cfg["init_from"])
 
     with tracking.RunLogger(
         experiment_id, run_name(cfg), tags, parent_run_id=tracking.parent_run_id(sweep_dir)
