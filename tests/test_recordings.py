@@ -277,13 +277,10 @@ def test_config_errors_name_the_key(tmp_path):
 def test_import_writes_a_dataset_keyed_by_the_files_content(tmp_path):
     folder = tmp_path / "in"
     folder.mkdir()
-    for k in range(5):
-        (write_csv, write_mat, write_parquet)[k % 3](
-            folder / f"r{k}.{('csv', 'mat', 'parquet')[k % 3]}", raw_columns()
-        )
-    # one column map for every format: the .mat names differ, so read the mat files with their own config
-    for p in folder.glob("*.mat"):
-        p.unlink()
+    # one column map for all files (the .mat tests above need MATLAB-safe names: their own config)
+    write_csv(folder / "r0.csv", raw_columns())
+    write_parquet(folder / "r2.parquet", raw_columns())
+    write_csv(folder / "r3.csv", raw_columns())
     cfg = config(folder)
     ds = ensure_dataset(cfg, root=tmp_path / "home", progress=False)
     m = ds.manifest
@@ -307,3 +304,46 @@ def test_import_writes_a_dataset_keyed_by_the_files_content(tmp_path):
     sha = {f["name"]: f["sha256"] for f in ds2.manifest["source"]["files"]}
     assert sha["r3.csv"] != {f["name"]: f["sha256"] for f in m["source"]["files"]}["r3.csv"]
     json.dumps(ds2.manifest)  # plain JSON
+
+
+def test_a_sensor_dataset_exported_to_csv_imports_back(tmp_path):
+    sens = ensure_dataset(
+        dataset_config(
+            {
+                "kind": "sensor",
+                "name": "s",
+                "n_experiments": 2,
+                "duration_s": 2.0,
+                "split": {"val_tail": 0.0, "finetune": 0.5, "test": 0.5},
+            }
+        ),
+        root=tmp_path / "home",
+        progress=False,
+    )
+    folder = tmp_path / "export"
+    folder.mkdir()
+    for e in sens.experiment_ids():
+        x = np.asarray(sens.load(e), dtype=np.float64)
+        t_ms = np.arange(len(x)) * 4.0
+        cols = {"t [ms]": t_ms, **{c: x[:, k] for k, c in enumerate(CHANNELS)}}
+        write_csv(folder / f"{e}.csv", cols)
+    cols = {c: {"column": c} for c in CHANNELS}
+    rec = ensure_dataset(
+        dataset_config(
+            {
+                "kind": "recordings",
+                "name": "r",
+                "path": str(folder),
+                "glob": "*.csv",
+                "time_column": "t [ms]",
+                "time_scale": 1e-3,
+                "columns": cols,
+                "split": {"val_tail": 0.0, "finetune": 0.5, "test": 0.5},
+            }
+        ),
+        root=tmp_path / "home",
+        progress=False,
+    )
+    assert [rec.experiment(e)["source_file"] for e in rec.experiment_ids()] == ["exp0000.csv", "exp0001.csv"]
+    for a, b in zip(sens.experiment_ids(), rec.experiment_ids(), strict=True):
+        np.testing.assert_array_equal(rec.load(b), sens.load(a))  # float32 -> repr -> float32 is exact
