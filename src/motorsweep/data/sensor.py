@@ -447,11 +447,12 @@ def sensor_errors(cfg: SensorDatasetConfig) -> tuple[np.ndarray, np.ndarray]:
     return gains, offsets
 
 
-def measurement_angle(x: np.ndarray, theta_end: np.ndarray, mode: str) -> np.ndarray:
-    """The frame angle of each logged row: the sample instant, or the middle of an averaged interval."""
+def measurement_angle(x: np.ndarray, theta_end: np.ndarray, mode: str, rate_hz: float) -> np.ndarray:
+    """The frame angle (rad, (T,)) of each logged row: the sample instant, or the middle of an
+    averaged interval (x: the log (T, C), theta_end: the angle at each interval's end)."""
     if mode == "sample":
         return theta_end
-    return theta_end - 0.5 * x[:, OMEGA_S].astype(np.float64) / SAMPLE_RATE_HZ
+    return theta_end - 0.5 * x[:, OMEGA_S].astype(np.float64) / rate_hz
 
 
 def apply_sensors(
@@ -463,14 +464,20 @@ def apply_sensors(
     Returns float32 (T, len(CHANNELS)); every stage off -> x unchanged. `phase_currents`, if a dict,
     receives "abc" (T, 3): the phase currents after the ADC (for tests and plots).
     """
+    from scipy.signal import lfilter  # (scipy.signal is slow to import: only when data is made)
+
     from motorsweep.sim import kernel
 
     st = cfg.sensors
-    rng = np.random.default_rng([int(cfg.seed), 0x5E45, 4, index])  # the noise of this experiment
+    sc = sim_config(cfg)
+    dt = 1.0 / sc.logging.rate_hz
+
+    def noise(stage: int) -> np.random.Generator:
+        # one stream per stage and experiment: switching a stage off leaves the others' draws as they were
+        return np.random.default_rng([int(cfg.seed), 0x5E45, 4, index, stage])
+
     y = x.astype(np.float64)
-    dt = 1.0 / SAMPLE_RATE_HZ
-    mode = sim_config(cfg).logging.mode
-    theta = measurement_angle(x, aux[:, kernel.A_THETA], mode)
+    theta = measurement_angle(x, aux[:, kernel.A_THETA], sc.logging.mode, sc.logging.rate_hz)
 
     if st.current_sensors.enabled or st.current_noise.enabled or st.current_adc.enabled:
         i_abc = dq_to_abc(y[:, I_D], y[:, I_Q], theta)
@@ -478,8 +485,8 @@ def apply_sensors(
             g, o = sensor_errors(cfg)
             i_abc = i_abc * (1.0 + g) + o
         if st.current_noise.enabled:  # 5
-            i_abc = i_abc + rng.normal(0.0, st.current_noise.sigma_a, i_abc.shape)
-        if st.current_adc.enabled:  # 6
+            i_abc = i_abc + noise(5).normal(0.0, st.current_noise.sigma_a, i_abc.shape)
+        if st.current_adc.enabled:  # 6: round to the nearest code, clipped to the converter's codes
             adc = st.current_adc
             q = 2.0 * adc.range_a / 2**adc.bits
             i_abc = np.clip(np.round(i_abc / q), -(2 ** (adc.bits - 1)), 2 ** (adc.bits - 1) - 1) * q
@@ -488,50 +495,44 @@ def apply_sensors(
         y[:, I_D], y[:, I_Q] = abc_to_dq(i_abc, theta)
 
     if st.speed_encoder.enabled:  # 7
-        enc = st.speed_encoder
-        n_p = sim_config(cfg).motor.pole_pairs
+        enc, rng = st.speed_encoder, noise(7)
+        n_p = sc.motor.pole_pairs
         w = y[:, OMEGA_R]
         pos = np.concatenate(([0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * dt))) / n_p  # mechanical rad
         step = 2.0 * math.pi / enc.counts_per_rev
         counts = np.floor(pos / step + rng.uniform())  # the encoder's phase at t = 0 is arbitrary
+        w_step = step / dt * n_p  # one count per sample, electrical rad/s
         w_meas = np.empty_like(w)
-        w_meas[1:] = np.diff(counts) * step / dt * n_p
-        w_meas[0] = np.round(w[0] / (step / dt * n_p)) * (step / dt * n_p)
-        y[:, OMEGA_R] = w_meas + (rng.normal(0.0, enc.noise_rad_s, len(w)) if enc.noise_rad_s > 0 else 0.0)
+        w_meas[1:] = np.diff(counts) * w_step
+        w_meas[0] = np.round(w[0] / w_step) * w_step
+        y[:, OMEGA_R] = w_meas + rng.normal(0.0, enc.noise_rad_s, len(w))
 
     if st.torque.enabled:  # 8
         tq = st.torque
         if tq.source == "estimate":
-            y[:, TORQUE] = torque_estimate(
-                sim_config(cfg).motor, y[:, I_D], y[:, I_Q], sim_config(cfg).controller
-            )
+            y[:, TORQUE] = torque_estimate(sc.motor, sc.controller.psi_ref, y[:, I_D], y[:, I_Q], dt)
         else:
             a = 1.0 - math.exp(-2.0 * math.pi * tq.meter_bandwidth_hz * dt)
-            t_f = np.empty(len(y))
-            acc = y[0, TORQUE]
-            for k, v in enumerate(y[:, TORQUE]):  # first-order low-pass, one pass (T ~ 3e4)
-                acc += a * (v - acc)
-                t_f[k] = acc
-            y[:, TORQUE] = t_f + tq.meter_offset_nm + rng.normal(0.0, tq.meter_noise_nm, len(y))
+            t_f = lfilter([a], [1.0, a - 1.0], y[:, TORQUE], zi=[(1.0 - a) * y[0, TORQUE]])[0]
+            y[:, TORQUE] = t_f + tq.meter_offset_nm + noise(8).normal(0.0, tq.meter_noise_nm, len(y))
 
     if st.spikes.enabled:  # 9
-        sp = st.spikes
+        sp, rng = st.spikes, noise(9)
         for ch, amp in sorted(sp.amplitude.items()):
             hit = rng.random(len(y)) < sp.probability
             y[hit, CHANNELS.index(ch)] += rng.uniform(-amp, amp, int(hit.sum()))
     return y.astype(np.float32)
 
 
-def torque_estimate(motor, i_d: np.ndarray, i_q: np.ndarray, controller) -> np.ndarray:
-    """The drive's torque estimate with the nominal model, N*m (T,): 1.5 np (Lm/Lr) psi_est i_q, psi_est
-    the rotor-flux model psi' = (Lm i_d - psi) / tau_r on the measured i_d, from the flux reference."""
-    tau_r = motor.Lr / motor.Rr
-    a = 1.0 - math.exp(-1.0 / (SAMPLE_RATE_HZ * tau_r))
-    psi = np.empty(len(i_d))
-    p = controller.psi_ref
-    for k, v in enumerate(i_d):  # tau_r ~ 0.18 s >> 4 ms: the 250 Hz filter follows the drive's
-        p += a * (motor.Lm * v - p)
-        psi[k] = p
+def torque_estimate(motor, psi_ref: float, i_d: np.ndarray, i_q: np.ndarray, dt: float) -> np.ndarray:
+    """The drive's torque estimate with the nominal `motor`, N*m (T,): 1.5 np (Lm/Lr) psi_est i_q, with
+    psi_est the rotor-flux model tau_r psi' = Lm i_d - psi run on the measured i_d (A, (T,)) every
+    dt seconds, from psi_ref (Wb; the drive starts magnetised). tau_r ~ 0.18 s >> 4 ms, so the logged
+    rate follows the drive's 4 kHz model closely."""
+    from scipy.signal import lfilter
+
+    a = 1.0 - math.exp(-dt * motor.Rr / motor.Lr)
+    psi = lfilter([a * motor.Lm], [1.0, a - 1.0], i_d, zi=[(1.0 - a) * psi_ref])[0]
     return 1.5 * motor.pole_pairs * (motor.Lm / motor.Lr) * psi * i_q
 
 

@@ -3,8 +3,9 @@
 Logging (see LoggingParams.mode): by default every channel is the **average over each 4 ms interval**
 (u_d, u_q, omega_s, speed_ref, load_ref are piecewise constant per control period, so their mean is
 exact; i_d, i_q, omega_r and torque use the trapezoid rule over the RK4 steps). mode="sample" stores the
-instantaneous value at the end of each interval instead. u_d/u_q are the voltage applied to the motor
-(the drive's command, one control period after it was computed).
+instantaneous value at the end of each interval instead. u_d/u_q are the drive's command, applied to the
+motor one control period after it was computed; with the optional dead-time effect (PlantEffects) the
+motor gets the command plus the inverter's dead-time error, and the log still holds the command.
 
 Memory is per call: the output array plus a few knot arrays, so the data pipeline can stream chunks.
 
