@@ -195,6 +195,15 @@ def test_bad_csv_names_file_and_column(tmp_path, edit, match):
         load_recording(file, config(tmp_path))
 
 
+def test_a_row_with_missing_cells_is_an_error_not_skipped(tmp_path):
+    file = _bad_csv(tmp_path)
+    lines = file.read_text().splitlines()
+    lines[10] = ",".join(lines[10].split(",")[:3])
+    file.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetError, match=r"bad\.csv: rows do not match the header .*Line #11"):
+        load_recording(file, config(tmp_path))
+
+
 def test_rate_far_from_declared_says_measured_and_declared(tmp_path):
     file = _bad_csv(tmp_path)
     with pytest.raises(

@@ -157,16 +157,24 @@ def _read_csv(file: Path, delimiter: str) -> dict[str, np.ndarray]:
         has_rows = any(line.strip() for k, line in enumerate(f) if k > 0)
     if not has_rows:
         raise DatasetError(f"{file}: empty file (a header, no data rows)")
-    # genfromtxt turns empty cells and text into NaN: the NaN check reports them with their row
-    data = np.genfromtxt(
-        file,
-        delimiter=delimiter,
-        skip_header=1,
-        dtype=np.float64,
-        ndmin=2,
-        encoding="utf-8",
-        invalid_raise=False,
-    )
+    try:  # the fast reader, for clean numeric tables
+        data = np.loadtxt(file, delimiter=delimiter, skiprows=1, dtype=np.float64, ndmin=2, encoding="utf-8")
+    except ValueError:
+        # empty cells or text: genfromtxt makes them NaN, which the checks report with their row; a row
+        # with another number of cells is an error (never skipped)
+        try:
+            data = np.genfromtxt(
+                file,
+                delimiter=delimiter,
+                skip_header=1,
+                dtype=np.float64,
+                ndmin=2,
+                encoding="utf-8",
+                invalid_raise=True,
+            )
+        except ValueError as e:
+            msg = " ".join(str(e).split())
+            raise DatasetError(f"{file}: rows do not match the header ({msg[:200]})") from None
     if data.size == 0:
         raise DatasetError(f"{file}: empty file (a header, no data rows)")
     if data.shape[1] != len(names):
@@ -196,8 +204,8 @@ def _read_mat(file: Path, struct: str | None) -> dict[str, np.ndarray]:
         if isinstance(v, dict):
             continue  # a struct among variables: name it with dataset.mat_struct to read its fields
         a = np.asarray(v)
-        if a.dtype.kind in "biuf" and a.size > 0:
-            out[k] = a.astype(np.float64).ravel()
+        if a.dtype.kind in "biuf" and a.size > 0 and (a.ndim < 2 or min(a.shape) == 1):
+            out[k] = a.astype(np.float64).ravel()  # a row or column vector; matrices are not columns
     if not out:
         raise DatasetError(
             f"{file}: empty file (no numeric variables"
