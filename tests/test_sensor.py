@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import copy
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,6 +24,8 @@ from motorsweep.data.sensor import (
 from motorsweep.data.store import DatasetConfigError
 from motorsweep.signals import CHANNELS
 from motorsweep.sim.kernel import A_RR, A_RS, A_TEMP, A_THETA
+
+pytest_plugins = ["data_fixtures"]  # data_cli (tests/data_fixtures.py)
 
 C = {c: CHANNELS.index(c) for c in CHANNELS}
 SENSOR_STAGES = ("current_sensors", "current_noise", "current_adc", "speed_encoder", "torque", "spikes")
@@ -262,3 +266,16 @@ def test_default_operating_conditions_cover_the_papers_range():
     assert fixed[0] == pytest.approx(10.0) and fixed[-1] == pytest.approx(68.0)
     assert min(speeds[8]) == pytest.approx(10.0) and max(speeds[8]) == pytest.approx(68.0)
     assert max(np.max(v) for v in loads) == pytest.approx(1.2) and min(np.min(v) for v in loads) == 0.0
+
+
+def test_cli_generates_and_plots_the_sensor_dataset(data_cli, tmp_path):
+    """python -m motorsweep.data generate / plot dataset=sensor (the plot is the paper's Figure 1(b))."""
+    args = ["dataset=sensor", "dataset.n_experiments=2", "dataset.duration_s=3"]
+    gen = data_cli(["generate", *args], tmp_path)
+    assert gen.returncode == 0, gen.stderr
+    folder = Path(gen.stdout.strip())
+    assert folder.is_dir() and json.loads((folder / "manifest.json").read_text())["kind"] == "sensor"
+    plot = data_cli(["plot", *args, "seconds=3"], tmp_path)
+    assert plot.returncode == 0, plot.stderr
+    png = Path(plot.stdout.strip())
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
