@@ -279,3 +279,17 @@ def test_cli_generates_and_plots_the_sensor_dataset(data_cli, tmp_path):
     assert plot.returncode == 0, plot.stderr
     png = Path(plot.stdout.strip())
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("effects", [{"dead_time_v": 10.0}, {"thermal": True, "thermal_tau_s": 5.0}])
+def test_plant_hooks_keep_the_power_balance(effects):
+    """With dead-time or thermal drift on, the plant's energy still balances: 1.5 u_applied . i =
+    copper loss (at the present resistance) + electromechanical power + d(magnetic energy)/dt."""
+    from motorsweep.sim import kernel as K
+    from motorsweep.sim.simulate import run_chunk
+
+    cfg = sim.sim_config({})
+    _, d = run_chunk(cfg, [11], 10.0, with_diag=True, effects=[sim.PlantEffects(**effects)])
+    d = d[0]
+    residual = d[K.D_EIN] - d[K.D_ECU] - d[K.D_EMECH] - (d[K.D_WMAG1] - d[K.D_WMAG0])
+    assert d[K.D_ECU] > 1e3 and abs(residual) < 1e-6 * (abs(d[K.D_EIN]) + d[K.D_ECU] + abs(d[K.D_EMECH]))
