@@ -204,6 +204,16 @@ def test_a_row_with_missing_cells_is_an_error_not_skipped(tmp_path):
         load_recording(file, config(tmp_path))
 
 
+def test_a_gap_in_the_time_column_is_an_error(tmp_path):
+    def gap(c):
+        c["Zeit [ms]"][300:] += 1000.0  # a second missing from the log
+
+    with pytest.raises(
+        DatasetError, match=r"bad\.csv: time column 'Zeit \[ms\]' has a gap of 1002 before data row 300"
+    ):
+        load_recording(_bad_csv(tmp_path, edit=gap), config(tmp_path))
+
+
 def test_rate_far_from_declared_says_measured_and_declared(tmp_path):
     file = _bad_csv(tmp_path)
     with pytest.raises(

@@ -9,6 +9,7 @@ path: recordings           # folder; relative paths are under the motorsweep roo
 glob: "*"                  # every matching file must be a readable recording (nothing is skipped)
 sample_rate_hz: 250.0      # the declared rate of the main time base; resampled to 250 Hz
 rate_tolerance: 0.05       # measured vs declared rate, relative: beyond it the import stops
+max_gap: 3.0               # a time step over this many median steps is a gap in the log: the import stops
 time_column: null          # main time column (null: samples at sample_rate_hz)
 time_scale: 1.0            # time columns x this = seconds (ms: 0.001)
 mat_struct: null           # .mat: read the fields of this struct variable

@@ -18,8 +18,9 @@ reference gets the measured signal) or ``zero``.
 Checks, each an error naming the file and the column; a bad file stops the import (nothing is skipped):
 no file matching the glob, unknown extension, empty file, missing column (the file's columns are
 listed), NaN / infinite / non-numeric values (count and first row), a time column that does not
-increase, a main time base whose rate is off the declared one by more than ``rate_tolerance``, time
-bases that do not overlap.
+increase or has a gap (a step over ``max_gap`` median steps), a main time base whose rate is off the
+declared one by more than ``rate_tolerance``, channels of unequal length on one time base, time bases
+that do not overlap.
 
 Splits by experiment, seeded: ``split.finetune`` of the files (the paper's 20 %) are stored as split
 ``train``, the rest as ``test``; the last ``split.val_tail`` (in time) of each fine-tune file is cut off
@@ -86,6 +87,7 @@ class RecordingsDatasetConfig:
     glob: str = "*"  # which files of the folder (every match must be a readable recording)
     sample_rate_hz: float = SAMPLE_RATE_HZ  # declared rate of the main time base, Hz
     rate_tolerance: float = 0.05  # relative difference of measured and declared rate that is an error
+    max_gap: float = 3.0  # a time step longer than this many median steps is a gap: an error
     time_column: str | None = None  # main time column (None: samples at sample_rate_hz from t = 0)
     time_scale: float = 1.0  # every time column x this = seconds
     mat_struct: str | None = None  # .mat: read the fields of this struct variable instead of variables
@@ -114,6 +116,8 @@ def validate(cfg: RecordingsDatasetConfig) -> None:
         raise DatasetConfigError(f"dataset.sample_rate_hz={cfg.sample_rate_hz}: must be > 0")
     if not (math.isfinite(cfg.time_scale) and cfg.time_scale > 0):
         raise DatasetConfigError(f"dataset.time_scale={cfg.time_scale}: must be > 0 (ms: 0.001)")
+    if not (math.isfinite(cfg.max_gap) and cfg.max_gap > 1):
+        raise DatasetConfigError(f"dataset.max_gap={cfg.max_gap}: must be > 1 (median time steps)")
     if not 0 < cfg.rate_tolerance < 1:
         raise DatasetConfigError(f"dataset.rate_tolerance={cfg.rate_tolerance}: must be in (0, 1)")
     if cfg.refs_fill not in ("copy", "zero"):
@@ -272,7 +276,7 @@ def _check_finite(x: np.ndarray, file: Path, name: str, channel: str) -> None:
         )
 
 
-def _time_base(cols, file: Path, name: str, scale: float, what: str, key: str) -> np.ndarray:
+def _time_base(cols, file: Path, name: str, scale: float, what: str, key: str, max_gap: float) -> np.ndarray:
     t = _column(cols, file, name, what, key)
     _check_finite(t, file, name, what)
     if len(t) < 2:
@@ -285,6 +289,13 @@ def _time_base(cols, file: Path, name: str, scale: float, what: str, key: str) -
             f"{file}: time column {name!r}{label} does not increase at data row {k} "
             f"({float(t[k]):.9g} after {float(t[k - 1]):.9g})"
         )
+    step = float(np.median(d))
+    if d.max() > max_gap * step:  # interpolating across a hole in the log would invent data
+        k = int(np.argmax(d)) + 1
+        raise DatasetError(
+            f"{file}: time column {name!r} has a gap of {d[k - 1]:.6g} before data row {k} (the median "
+            f"step is {step:.6g}; dataset.max_gap={max_gap:g} steps)"
+        )
     return t * scale
 
 
@@ -292,7 +303,9 @@ def channel_series(file: Path, cols: dict[str, np.ndarray], cfg: RecordingsDatas
     """{channel: (t seconds, values in stored units)} for every mapped channel, checked."""
     n_main = None
     if cfg.time_column is not None:
-        t_main = _time_base(cols, file, cfg.time_column, cfg.time_scale, "time", "dataset.time_column")
+        t_main = _time_base(
+            cols, file, cfg.time_column, cfg.time_scale, "time", "dataset.time_column", cfg.max_gap
+        )
         rate = 1.0 / float(np.median(np.diff(t_main)))
         if abs(rate - cfg.sample_rate_hz) > cfg.rate_tolerance * cfg.sample_rate_hz:
             raise DatasetError(
@@ -316,12 +329,14 @@ def channel_series(file: Path, cols: dict[str, np.ndarray], cfg: RecordingsDatas
                     f"{file}: time column {src.time!r} ({ch}'s time) has empty cells "
                     f"before its last value (data row {int(np.argmax(pad))})"
                 )
-            t = _time_base({src.time: t_raw[keep]}, file, src.time, cfg.time_scale, f"{ch}'s time", "")
+            t = _time_base(
+                {src.time: t_raw[keep]}, file, src.time, cfg.time_scale, f"{ch}'s time", "", cfg.max_gap
+            )
             x = x[keep] if len(x) == len(t_raw) else x
-        else:
+        else:  # the main time base; without a time column all its channels must be equally long
             if n_main is None:
                 n_main = len(x) if t_main is None else len(t_main)
-            t = t_main if t_main is not None else np.arange(len(x)) / cfg.sample_rate_hz
+            t = t_main if t_main is not None else np.arange(n_main) / cfg.sample_rate_hz
         if len(x) != len(t):
             raise DatasetError(
                 f"{file}: column {src.column!r} ({ch}) has {len(x)} values for {len(t)} "
