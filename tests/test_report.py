@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mlflow.entities import Metric, RunTag
+import torch
+from mlflow.entities import Metric
 from mlflow.tracking import MlflowClient
 
 from conftest import REPO, run_cli
@@ -30,6 +31,15 @@ TARGETS = ("i_d", "i_q", "torque")
 T0 = 1_700_000_000_000  # ms; every run gets an explicit start time so "newest" is well defined
 
 
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """Model builds here are one-window forwards: extra threads only contend on a shared machine."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 # ---- a store with known runs ------------------------------------------------------------------------------
 
 
@@ -40,15 +50,18 @@ def known(model: str, window: int, target: str, seed: int, loss: str = "tv_mse")
     val_smape = {10: 30.0, 20: 10.0, 50: 20.0}.get(window, 5.0) + k + 0.37 * seed + (loss == "mse")
     if (model, window, target) == ("ffnn_shallow", 50, "i_d"):
         val_smape = 1.0  # one target prefers W=50, the average over targets still prefers W=20
-    test = {"mae": 3.0 + k + 0.11 * seed + window / 1000, "smape": 40.0 - window / 10 + k + 0.7 * seed,
-            "r2": 0.5 + window / 1000 - 0.013 * seed * k + 0.01 * (loss == "tv_mse")}
+    test = {
+        "mae": 3.0 + k + 0.11 * seed + window / 1000,
+        "smape": 40.0 - window / 10 + k + 0.7 * seed,
+        "r2": 0.5 + window / 1000 - 0.013 * seed * k + 0.01 * (loss == "tv_mse"),
+    }
     m = {f"val/{target}/smape": val_smape, f"val/{target}/mae": 1.0 + k}
     m.update({f"test/{target}/{name}": v for name, v in test.items()})
     m["n_params"] = float(n_params(model, window))
     return m
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def n_params(model: str, window: int) -> int:
     return summarize(build_model(default_config(model), window))["params"]
 
@@ -65,8 +78,12 @@ class Store:
 
     def parent(self, sweep: str) -> str:
         if sweep not in self.parents:
-            run = self.client.create_run(self.exp, start_time=self.tick(), run_name=sweep,
-                                         tags={"motorsweep.kind": "parent", "motorsweep.sweep": sweep})
+            run = self.client.create_run(
+                self.exp,
+                start_time=self.tick(),
+                run_name=sweep,
+                tags={"motorsweep.kind": "parent", "motorsweep.sweep": sweep},
+            )
             self.client.set_terminated(run.info.run_id, "FINISHED")
             self.parents[sweep] = run.info.run_id
         return self.parents[sweep]
@@ -75,24 +92,46 @@ class Store:
         self.clock += 1000
         return self.clock
 
-    def run(self, model: str, window: int, target: str, seed: int, loss: str = "tv_mse", dataset: str = "cpu",
-            sweep: str = "benchmarks", status: str = "FINISHED", metrics: dict | None = None, mode: str = "train",
-            init_from: str = "", failure: str = "", artifacts: list[tuple[str, Path]] = ()) -> str:
-        tags = {"motorsweep.model": model, "motorsweep.family": MODELS[model].family, "motorsweep.window":
-                str(window), "motorsweep.loss": loss, "motorsweep.dataset": dataset, "motorsweep.target": target,
-                "motorsweep.seed": str(seed), "motorsweep.mode": mode, "motorsweep.sweep": sweep,
-                "motorsweep.config_hash": f"{model}{window}{target}{seed}{loss}{dataset}{mode}",
-                "mlflow.parentRunId": self.parent(sweep)}
+    def run(
+        self,
+        model: str,
+        window: int,
+        target: str,
+        seed: int,
+        loss: str = "tv_mse",
+        dataset: str = "cpu",
+        sweep: str = "benchmarks",
+        status: str = "FINISHED",
+        metrics: dict | None = None,
+        mode: str = "train",
+        init_from: str = "",
+        failure: str = "",
+        artifacts: list[tuple[str, Path]] = (),
+    ) -> str:
+        tags = {
+            "motorsweep.model": model,
+            "motorsweep.family": MODELS[model].family,
+            "motorsweep.window": str(window),
+            "motorsweep.loss": loss,
+            "motorsweep.dataset": dataset,
+            "motorsweep.target": target,
+            "motorsweep.seed": str(seed),
+            "motorsweep.mode": mode,
+            "motorsweep.sweep": sweep,
+            "motorsweep.config_hash": f"{model}{window}{target}{seed}{loss}{dataset}{mode}",
+            "mlflow.parentRunId": self.parent(sweep),
+        }
         if init_from:
             tags["motorsweep.init_from"] = init_from
         if failure:
             tags["motorsweep.failure"] = failure
-        run = self.client.create_run(self.exp, start_time=self.tick(), tags=tags,
-                                     run_name=f"{model}-w{window}-{target}-s{seed}")
+        run = self.client.create_run(
+            self.exp, start_time=self.tick(), tags=tags, run_name=f"{model}-w{window}-{target}-s{seed}"
+        )
         rid = run.info.run_id
         if metrics is None:
             metrics = {}
-            for t in (TARGETS if target == "all" else (target,)):
+            for t in TARGETS if target == "all" else (target,):
                 metrics.update(known(model, window, t, seed, loss))
         self.client.log_batch(rid, metrics=[Metric(k, float(v), self.clock, 0) for k, v in metrics.items()])
         for dest, path in artifacts:
@@ -116,8 +155,19 @@ def filled(tmp_path_factory) -> Store:
     s = Store(f"sqlite:///{tmp_path / 'mlflow.db'}")
     art = tmp_path / "art"
     # An older duplicate of one configuration, with other numbers: the newer run must win.
-    s.run("ffnn_shallow", 20, "i_d", 0, metrics={"val/i_d/smape": 0.0, "test/i_d/mae": 999.0,
-                                                 "test/i_d/smape": 99.0, "test/i_d/r2": -9.0, "n_params": 1.0})
+    s.run(
+        "ffnn_shallow",
+        20,
+        "i_d",
+        0,
+        metrics={
+            "val/i_d/smape": 0.0,
+            "test/i_d/mae": 999.0,
+            "test/i_d/smape": 99.0,
+            "test/i_d/r2": -9.0,
+            "n_params": 1.0,
+        },
+    )
     for window in (10, 20, 50):
         for seed in (0, 1):
             for t in TARGETS:
@@ -133,14 +183,44 @@ def filled(tmp_path_factory) -> Store:
         for seed in (0, 1, 2):
             for t in TARGETS:
                 sc = np.linspace(0, 10 + seed, 50)
-                arts = [("eval", _npz(art / f"{loss}{seed}{t}", "sc_smape_test.npz",
-                                      **{f"{t}/sc": sc, f"{t}/smape": sc / 2})),
-                        ("eval", _npz(art / f"{loss}{seed}{t}", "prediction_test.npz", steps=np.arange(100),
-                                      true=np.sin(np.arange(100.0))[:, None],
-                                      pred=np.cos(np.arange(100.0))[:, None], targets=np.array([t])))]
-                s.run("encdec_diag_birnn_skip", 100, t, seed, loss=loss,
-                      sweep="encdec" if loss == "tv_mse" else "loss", artifacts=arts)
+                arts = [
+                    (
+                        "eval",
+                        _npz(
+                            art / f"{loss}{seed}{t}",
+                            "sc_smape_test.npz",
+                            **{f"{t}/sc": sc, f"{t}/smape": sc / 2},
+                        ),
+                    ),
+                    (
+                        "eval",
+                        _npz(
+                            art / f"{loss}{seed}{t}",
+                            "prediction_test.npz",
+                            steps=np.arange(100),
+                            true=np.sin(np.arange(100.0))[:, None],
+                            pred=np.cos(np.arange(100.0))[:, None],
+                            targets=np.array([t]),
+                        ),
+                    ),
+                ]
+                s.run(
+                    "encdec_diag_birnn_skip",
+                    100,
+                    t,
+                    seed,
+                    loss=loss,
+                    sweep="encdec" if loss == "tv_mse" else "loss",
+                    artifacts=arts,
+                )
     return s
+
+
+@pytest.fixture(scope="module")
+def built(filled, tmp_path_factory):
+    """The report over `filled`, built once: (Report, its folder)."""
+    out = tmp_path_factory.mktemp("report_out")
+    return build_report(load_runs(filled.uri), out), out
 
 
 def rows_of(path: Path) -> dict[str, dict[str, str]]:
@@ -168,9 +248,8 @@ def shown(mean: float, std: float | None) -> str:
 # ---- tests ------------------------------------------------------------------------------------------------
 
 
-def test_table2_every_cell_matches_the_runs(filled, tmp_path):
-    out = tmp_path / "rep"
-    report = build_report(load_runs(filled.uri), out)
+def test_table2_every_cell_matches_the_runs(built):
+    report, out = built
     csv_rows, md = rows_of(out / "table2.csv"), md_rows(out / "table2.md")
     assert list(csv_rows) == [label(k) for k in MODELS]  # the 14 rows in the paper's order
 
@@ -179,8 +258,9 @@ def test_table2_every_cell_matches_the_runs(filled, tmp_path):
     assert row["Window"] == "20" and row["Seeds"] == "2"
     assert row["Parameters"] == str(int(known("ffnn_shallow", 20, "i_d", 0)["n_params"]))
     for metric, col in (("mae", "MAE"), ("smape", "SMAPE (%)"), ("r2", "R²")):
-        per_seed = [np.mean([known("ffnn_shallow", 20, t, s)[f"test/{t}/{metric}"] for t in TARGETS])
-                    for s in (0, 1)]
+        per_seed = [
+            np.mean([known("ffnn_shallow", 20, t, s)[f"test/{t}/{metric}"] for t in TARGETS]) for s in (0, 1)
+        ]
         mean, std = stat(per_seed)
         assert float(row[col]) == pytest.approx(mean, rel=1e-12)
         assert float(row[f"{col} std"]) == pytest.approx(std, rel=1e-12)
@@ -189,8 +269,10 @@ def test_table2_every_cell_matches_the_runs(filled, tmp_path):
 
     # DiagBiRNN-Skip: only the tv_mse runs (the paper's loss), three seeds.
     row = csv_rows["DiagBiRNN-Skip"]
-    per_seed = [np.mean([known("encdec_diag_birnn_skip", 100, t, s)[f"test/{t}/r2"] for t in TARGETS])
-                for s in (0, 1, 2)]
+    per_seed = [
+        np.mean([known("encdec_diag_birnn_skip", 100, t, s)[f"test/{t}/r2"] for t in TARGETS])
+        for s in (0, 1, 2)
+    ]
     assert (row["Window"], row["Seeds"]) == ("100", "3")
     assert float(row["R²"]) == pytest.approx(np.mean(per_seed), rel=1e-12)
 
@@ -198,13 +280,17 @@ def test_table2_every_cell_matches_the_runs(filled, tmp_path):
     row = csv_rows["Shallow RNN"]
     assert row["Window"] == "50" and "multi-output" in row["notes"]
     assert "Shallow RNN †" in (out / "table2.md").read_text()
-    assert float(row["MAE"]) == pytest.approx(np.mean([known("rnn_shallow", 50, t, 0)[f"test/{t}/mae"]
-                                                       for t in TARGETS]), rel=1e-12)
+    assert float(row["MAE"]) == pytest.approx(
+        np.mean([known("rnn_shallow", 50, t, 0)[f"test/{t}/mae"] for t in TARGETS]), rel=1e-12
+    )
 
     # Missing and incomplete models are dashes with a note naming the sweep.
     assert md["Shallow LSTM"][1:] == ["—"] * 6 and "only i_d, i_q" in csv_rows["Shallow LSTM"]["notes"]
     assert "`benchmarks` sweep" in csv_rows["Shallow LSTM"]["notes"]
-    assert md["Skip"][1:] == ["—"] * 6 and csv_rows["Skip"]["notes"] == "No finished run; run the `encdec` sweep."
+    assert (
+        md["Skip"][1:] == ["—"] * 6
+        and csv_rows["Skip"]["notes"] == "No finished run; run the `encdec` sweep."
+    )
     assert csv_rows["Deep CNN"]["notes"] == "No finished run; run the `benchmarks` sweep."
     text = (out / "table2.md").read_text()
     assert "2 failed runs left out (1× non-finite loss: nan at step " in text
@@ -217,21 +303,26 @@ def test_table2_every_cell_matches_the_runs(filled, tmp_path):
     assert report.tables["table2"].extra["best"]["ffnn_shallow"]["window"] == 20
 
 
-def test_table3_per_target_and_loss(filled, tmp_path):
-    out = tmp_path / "rep"
-    build_report(load_runs(filled.uri), out)
+def test_table3_per_target_and_loss(built):
+    _, out = built
     rows = rows_of(out / "table3.csv")
     assert list(rows) == ["i_d (A)", "i_q (A)", "torque (N·m)"]
-    for t, name in zip(TARGETS, rows):
+    for t, name in zip(TARGETS, rows, strict=True):
         for loss, group in (("mse", "MSE loss"), ("tv_mse", "TV-weighted MSE loss")):
             assert rows[name][f"{group} Seeds"] == "3"
             for metric, col in (("mae", "MAE"), ("smape", "SMAPE (%)"), ("r2", "R²")):
-                mean, std = stat([known("encdec_diag_birnn_skip", 100, t, s, loss)[f"test/{t}/{metric}"]
-                                  for s in (0, 1, 2)])
+                mean, std = stat(
+                    [
+                        known("encdec_diag_birnn_skip", 100, t, s, loss)[f"test/{t}/{metric}"]
+                        for s in (0, 1, 2)
+                    ]
+                )
                 assert float(rows[name][f"{group} {col}"]) == pytest.approx(mean, rel=1e-12)
                 assert float(rows[name][f"{group} {col} std"]) == pytest.approx(std, rel=1e-12)
     md = md_rows(out / "table3.md")["i_q (A)"]
-    mean, std = stat([known("encdec_diag_birnn_skip", 100, "i_q", s, "mse")["test/i_q/smape"] for s in (0, 1, 2)])
+    mean, std = stat(
+        [known("encdec_diag_birnn_skip", 100, "i_q", s, "mse")["test/i_q/smape"] for s in (0, 1, 2)]
+    )
     assert md[3] == shown(mean, std)
 
 
@@ -247,12 +338,36 @@ def test_table4_dashes_then_sensor_runs(tmp_path):
     source = "0" * 32  # the simulation run the weights came from
     for seed in (0, 1):
         for t in TARGETS:
-            filled.run("encdec_diag_birnn_skip", 100, t, seed, dataset="sensor", sweep="finetune", mode="evaluate",
-                       init_from=source, metrics={f"test/{t}/mae": 10.0 + seed, f"test/{t}/smape": 5.0 + seed,
-                                                  f"test/{t}/r2": 0.5 - seed / 10})
-            filled.run("encdec_diag_birnn_skip", 100, t, seed, dataset="sensor", sweep="finetune", mode="train",
-                       init_from=source, metrics={f"test/{t}/mae": 8.0 + seed, f"test/{t}/smape": 3.0 + seed,
-                                                  f"test/{t}/r2": 0.7 - seed / 10})
+            filled.run(
+                "encdec_diag_birnn_skip",
+                100,
+                t,
+                seed,
+                dataset="sensor",
+                sweep="finetune",
+                mode="evaluate",
+                init_from=source,
+                metrics={
+                    f"test/{t}/mae": 10.0 + seed,
+                    f"test/{t}/smape": 5.0 + seed,
+                    f"test/{t}/r2": 0.5 - seed / 10,
+                },
+            )
+            filled.run(
+                "encdec_diag_birnn_skip",
+                100,
+                t,
+                seed,
+                dataset="sensor",
+                sweep="finetune",
+                mode="train",
+                init_from=source,
+                metrics={
+                    f"test/{t}/mae": 8.0 + seed,
+                    f"test/{t}/smape": 3.0 + seed,
+                    f"test/{t}/r2": 0.7 - seed / 10,
+                },
+            )
     build_report(load_runs(filled.uri), out)
     rows = rows_of(out / "table4.csv")
     for name in rows:
@@ -266,9 +381,8 @@ def test_table4_dashes_then_sensor_runs(tmp_path):
     assert rows_of(out / "table2.csv")["DiagBiRNN-Skip"]["Window"] == ""
 
 
-def test_all_formats_figures_and_index(filled, tmp_path):
-    out = tmp_path / "rep"
-    report = build_report(load_runs(filled.uri), out)
+def test_all_formats_figures_and_index(filled, built):
+    report, out = built
     for key in ("table1", "table2", "table3", "table4"):
         for ext in ("md", "tex", "csv"):
             assert (out / f"{key}.{ext}").stat().st_size > 0
@@ -278,7 +392,9 @@ def test_all_formats_figures_and_index(filled, tmp_path):
     drawn = {f.key for f in report.figures if not f.missing}
     assert drawn == {"fig_sc_smape_loss", "fig_prediction", "fig_metric_window"}
     for key in drawn:
-        assert (out / f"{key}.png").read_bytes()[:4] == b"\x89PNG" and (out / f"{key}.pdf").read_bytes()[:4] == b"%PDF"
+        assert (out / f"{key}.png").read_bytes()[:4] == b"\x89PNG" and (out / f"{key}.pdf").read_bytes()[
+            :4
+        ] == b"%PDF"
     missing = next(f for f in report.figures if f.key == "fig_sc_smape_finetune")
     assert "finetune" in missing.missing
 
@@ -290,7 +406,7 @@ def test_all_formats_figures_and_index(filled, tmp_path):
     assert "Not drawn: no runs with SC-SMAPE pairs; run the `finetune` sweep" in index
     for sweep, parent in filled.parents.items():
         assert f"| {sweep} | `{parent}` |" in index
-    assert "| benchmarks | `%s` | FINISHED | 25 | 22 | 2 | 1 |" % filled.parents["benchmarks"] in index
+    assert "| benchmarks | `{}` | FINISHED | 25 | 22 | 2 | 1 |".format(filled.parents["benchmarks"]) in index
     assert "from 3 runs: sweep encdec" in index  # the prediction figure's source
 
 
@@ -328,12 +444,30 @@ def test_cli_prints_what_it_wrote(filled, tmp_path, capsys):
 
 def _e2e(home: Path, tmp_path: Path, models: str) -> None:
     store = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    run_cli(["-m", f"model={models}", "window=30,40", "target=i_d,i_q,torque", "dataset=tiny", "trainer=smoke",
-             "eval.max_experiments=1", "eval.step=1", f"mlflow.tracking_uri={store}"], home, timeout=900)
+    run_cli(
+        [
+            "-m",
+            f"model={models}",
+            "window=30,40",
+            "target=i_d,i_q,torque",
+            "dataset=tiny",
+            "trainer=smoke",
+            "eval.max_experiments=1",
+            "eval.step=1",
+            f"mlflow.tracking_uri={store}",
+        ],
+        home,
+        timeout=900,
+    )
     out = tmp_path / "rep"
-    proc = subprocess.run([sys.executable, "-m", "motorsweep.report", "--tracking-uri", store, "--out", str(out)],
-                          cwd=REPO, env=dict(os.environ, MOTORSWEEP_HOME=str(home)), capture_output=True,
-                          text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-m", "motorsweep.report", "--tracking-uri", store, "--out", str(out)],
+        cwd=REPO,
+        env=dict(os.environ, MOTORSWEEP_HOME=str(home)),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "wrote" in proc.stdout and (out / "index.md").exists()
 
@@ -344,15 +478,20 @@ def _e2e(home: Path, tmp_path: Path, models: str) -> None:
         mine = [r for r in runs if r["tags"]["motorsweep.model"] == key]
         assert len(mine) == 6
 
-        def mean(split: str, metric: str, window: int) -> float:
-            return float(np.mean([r["metrics"][f"{split}/{r['tags']['motorsweep.target']}/{metric}"] for r in mine
-                                  if r["tags"]["motorsweep.window"] == str(window)]))
+        def mean(split: str, metric: str, window: int, mine=mine) -> float:
+            values = [
+                r["metrics"][f"{split}/{r['tags']['motorsweep.target']}/{metric}"]
+                for r in mine
+                if r["tags"]["motorsweep.window"] == str(window)
+            ]
+            return float(np.mean(values))
 
         best = min((30, 40), key=lambda w: (mean("val", "smape", w), w))
         row = rows[label(key)]
         assert row["Window"] == str(best) and row["Seeds"] == "1"
-        assert row["Parameters"] == str(int(next(r for r in mine if r["tags"]["motorsweep.window"] == str(best))
-                                            ["metrics"]["n_params"]))
+        assert row["Parameters"] == str(
+            int(next(r for r in mine if r["tags"]["motorsweep.window"] == str(best))["metrics"]["n_params"])
+        )
         for metric, col in (("mae", "MAE"), ("smape", "SMAPE (%)"), ("r2", "R²")):
             assert float(row[col]) == pytest.approx(mean("test", metric, best), rel=1e-12)
 

@@ -32,6 +32,21 @@ from motorsweep.report.tables import (  # noqa: E402
 )
 
 __all__ = [
-    "Report", "RunRecord", "Selection", "Stat", "Table", "build_report", "load_runs", "sig", "sources",
-    "table1", "table2", "table3", "table4", "to_latex", "to_markdown", "write_csv", "write_table",
+    "Report",
+    "RunRecord",
+    "Selection",
+    "Stat",
+    "Table",
+    "build_report",
+    "load_runs",
+    "sig",
+    "sources",
+    "table1",
+    "table2",
+    "table3",
+    "table4",
+    "to_latex",
+    "to_markdown",
+    "write_csv",
+    "write_table",
 ]

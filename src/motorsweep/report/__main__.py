@@ -17,19 +17,29 @@ from motorsweep import paths
 
 
 def parse(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m motorsweep.report", description=__doc__.split("\n")[0],
-                                epilog=__doc__.split("\n", 2)[2], formatter_class=argparse.RawTextHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m motorsweep.report",
+        description=__doc__.split("\n")[0],
+        epilog=__doc__.split("\n", 2)[2],
+        formatter_class=argparse.RawTextHelpFormatter,
+    )
     p.add_argument("--tracking-uri", default=None, help="MLflow store (default: sqlite:///<root>/mlflow.db)")
     p.add_argument("--experiment", default="motorsweep", help="experiment name (default: motorsweep)")
     which = p.add_mutually_exclusive_group()
     which.add_argument("--parent", metavar="RUN_ID", help="only the children of this sweep parent run")
-    which.add_argument("--sweep", metavar="NAME", action="append", default=[],
-                       help="only runs tagged motorsweep.sweep=NAME (repeat for several)")
+    which.add_argument(
+        "--sweep",
+        metavar="NAME",
+        action="append",
+        default=[],
+        help="only runs tagged motorsweep.sweep=NAME (repeat for several)",
+    )
     which.add_argument("--filter", metavar="CLAUSE", help="an MLflow search clause, e.g. \"tags.x = 'y'\"")
     p.add_argument("--out", default=None, help="output folder (default: <root>/reports)")
     p.add_argument("--loss", default="tv_mse", help="loss of the Table 2 runs (default: tv_mse, the paper's)")
-    p.add_argument("--dataset", default=None,
-                   help="dataset of Tables 2 and 3 (default: the one with most finished runs)")
+    p.add_argument(
+        "--dataset", default=None, help="dataset of Tables 2 and 3 (default: the one with most finished runs)"
+    )
     return p.parse_args(argv)
 
 
@@ -38,8 +48,9 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     from motorsweep.report import build_report, load_runs
 
-    selection = load_runs(args.tracking_uri, args.experiment, parent=args.parent, sweeps=args.sweep,
-                          filter_string=args.filter)
+    selection = load_runs(
+        args.tracking_uri, args.experiment, parent=args.parent, sweeps=args.sweep, filter_string=args.filter
+    )
     if selection.problem:
         print(f"warning: {selection.problem}; the tables show dashes", file=sys.stderr)
     t_read = time.perf_counter() - t0
@@ -50,8 +61,10 @@ def main(argv: list[str] | None = None) -> int:
     for fig in report.figures:
         if fig.missing:
             print(f"not drawn: {fig.key}: {fig.missing}")
-    print(f"report in {time.perf_counter() - t0:.1f} s (read {t_read:.1f} s, tables "
-          f"{report.seconds['tables']:.1f} s, figures {report.seconds['figures']:.1f} s)")
+    print(
+        f"report in {time.perf_counter() - t0:.1f} s (read {t_read:.1f} s, tables "
+        f"{report.seconds['tables']:.1f} s, figures {report.seconds['figures']:.1f} s)"
+    )
     return 0
 
 

@@ -24,7 +24,7 @@ class Report:
 
 
 def _where(selection: Selection, run_ids: set[str]) -> str:
-    """"from 36 runs: sweep benchmarks (parent 1a2b3c4d…, 36 runs)" for the runs a table or figure used."""
+    """ "from 36 runs: sweep benchmarks (parent 1a2b3c4d…, 36 runs)" for the runs a table or figure used."""
     if not run_ids:
         return "from no runs"
     used = [r for r in selection.records if r.run_id in run_ids]
@@ -37,30 +37,46 @@ def _where(selection: Selection, run_ids: set[str]) -> str:
 
 
 def _index(selection: Selection, report: Report, out_dir: Path) -> Path:
-    lines = ["# motorsweep report", "",
-             f"Generated {time.strftime('%Y-%m-%d %H:%M:%S')} from `{selection.tracking_uri}`, "
-             f"{selection.source}.", ""]
+    lines = [
+        "# motorsweep report",
+        "",
+        f"Generated {time.strftime('%Y-%m-%d %H:%M:%S')} from `{selection.tracking_uri}`, "
+        f"{selection.source}.",
+        "",
+    ]
     recs = selection.records
     if selection.problem:
         lines += [f"**No runs read: {selection.problem}.** Every table shows dashes.", ""]
     n_failed = sum(r.status in FAILED_STATES for r in recs)
     n_running = sum(r.status == "RUNNING" for r in recs)
-    lines += ["## Runs read", "",
-              f"{len(recs)} runs: {sum(r.status == FINISHED for r in recs)} finished, {n_failed} failed, "
-              f"{n_running} running.", ""]
+    lines += [
+        "## Runs read",
+        "",
+        f"{len(recs)} runs: {sum(r.status == FINISHED for r in recs)} finished, {n_failed} failed, "
+        f"{n_running} running.",
+        "",
+    ]
     rows = sources(selection)
     if rows:
-        lines += ["| sweep | parent run | parent status | runs | finished | failed | running |",
-                  "|:---|:---|:---|---:|---:|---:|---:|"]
-        lines += [f"| {s['sweep']} | `{s['parent_run_id']}` | {s['status'] or '—'} | {s['runs']} | "
-                  f"{s['finished']} | {s['failed']} | {s['running']} |" for s in rows]
+        lines += [
+            "| sweep | parent run | parent status | runs | finished | failed | running |",
+            "|:---|:---|:---|---:|---:|---:|---:|",
+        ]
+        lines += [
+            f"| {s['sweep']} | `{s['parent_run_id']}` | {s['status'] or '—'} | {s['runs']} | "
+            f"{s['finished']} | {s['failed']} | {s['running']} |"
+            for s in rows
+        ]
         lines.append("")
     lines += ["## Tables", ""]
     for table in report.tables.values():
         lines.append(tabs.to_markdown(table, "###"))
         where = "from the model code" if table.key == "table1" else _where(selection, table.run_ids())
-        lines += [f"Source: {where}. Files: [{table.key}.md]({table.key}.md) · [{table.key}.tex]({table.key}.tex)"
-                  f" · [{table.key}.csv]({table.key}.csv)", ""]
+        lines += [
+            f"Source: {where}. Files: [{table.key}.md]({table.key}.md) · [{table.key}.tex]({table.key}.tex)"
+            f" · [{table.key}.csv]({table.key}.csv)",
+            "",
+        ]
     lines += ["## Figures", ""]
     for fig in report.figures:
         lines += [f"### {fig.title}", ""]
@@ -68,17 +84,28 @@ def _index(selection: Selection, report: Report, out_dir: Path) -> Path:
             lines += [f"Not drawn: {fig.missing}", ""]
             continue
         png, pdf = fig.files
-        lines += [fig.caption, "", f"![{fig.title}]({png.name})", "",
-                  f"Source: {_where(selection, set(fig.run_ids))}. Files: [{png.name}]({png.name}) · "
-                  f"[{pdf.name}]({pdf.name})", ""]
+        lines += [
+            fig.caption,
+            "",
+            f"![{fig.title}]({png.name})",
+            "",
+            f"Source: {_where(selection, set(fig.run_ids))}. Files: [{png.name}]({png.name}) · "
+            f"[{pdf.name}]({pdf.name})",
+            "",
+        ]
         lines += [f"Note: {n}" for n in fig.notes] + ([""] if fig.notes else [])
     path = out_dir / "index.md"
     path.write_text("\n".join(lines))
     return path
 
 
-def build_report(selection: Selection, out_dir: str | Path, loss: str = "tv_mse", dataset: str | None = None,
-                 window: int = 100) -> Report:
+def build_report(
+    selection: Selection,
+    out_dir: str | Path,
+    loss: str = "tv_mse",
+    dataset: str | None = None,
+    window: int = 100,
+) -> Report:
     """Write Tables 1-4 (.md, .tex, .csv), the figures (.png, .pdf) and index.md under `out_dir`.
 
     loss: the loss of the Table 2 runs (the paper trains every model with tv_mse); dataset: the simulated
@@ -89,8 +116,12 @@ def build_report(selection: Selection, out_dir: str | Path, loss: str = "tv_mse"
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
     recs = selection.records
-    tables = {"table1": tabs.table1(window), "table2": tabs.table2(recs, loss, dataset),
-              "table3": tabs.table3(recs, window, dataset), "table4": tabs.table4(recs)}
+    tables = {
+        "table1": tabs.table1(window),
+        "table2": tabs.table2(recs, loss, dataset),
+        "table3": tabs.table3(recs, window, dataset),
+        "table4": tabs.table4(recs),
+    }
     files: list[Path] = []
     for table in tables.values():
         files += tabs.write_table(table, out_dir)

@@ -104,8 +104,12 @@ def to_record(row: dict[str, Any]) -> RunRecord:
 
 def _parent_entry(row: dict[str, Any]) -> dict[str, Any]:
     tags = row["tags"]
-    return {"run_id": row["run_id"], "sweep": tags.get(TAG + "sweep", "") or row.get("run_name") or "",
-            "status": row["status"], "start_time": row.get("start_time") or 0}
+    return {
+        "run_id": row["run_id"],
+        "sweep": tags.get(TAG + "sweep", "") or row.get("run_name") or "",
+        "status": row["status"],
+        "start_time": row.get("start_time") or 0,
+    }
 
 
 def _quote(value: str) -> str:
@@ -114,8 +118,13 @@ def _quote(value: str) -> str:
     return value
 
 
-def load_runs(tracking_uri: str | None = None, experiment: str = "motorsweep", parent: str | None = None,
-              sweeps: list[str] | tuple[str, ...] = (), filter_string: str | None = None) -> Selection:
+def load_runs(
+    tracking_uri: str | None = None,
+    experiment: str = "motorsweep",
+    parent: str | None = None,
+    sweeps: list[str] | tuple[str, ...] = (),
+    filter_string: str | None = None,
+) -> Selection:
     """Read the runs of `experiment` in the store at `tracking_uri` (default: the root's SQLite store).
 
     parent: only the children of that sweep parent run; sweeps: only runs tagged `motorsweep.sweep` with
@@ -145,12 +154,14 @@ def load_runs(tracking_uri: str | None = None, experiment: str = "motorsweep", p
     rows: dict[str, dict[str, Any]] = {}
     try:
         for q in queries:
-            for row in tracking.runs_frame(experiment, parent_run_id=parent, filter_string=" and ".join(q)
-                                           or None, include_parents=True):
+            for row in tracking.runs_frame(
+                experiment, parent_run_id=parent, filter_string=" and ".join(q) or None, include_parents=True
+            ):
                 rows.setdefault(row["run_id"], row)
         if parent:  # the parent itself is no child of itself: fetch it for the index
-            for row in tracking.runs_frame(experiment, filter_string=f"attributes.run_id = '{_quote(parent)}'",
-                                           include_parents=True):
+            for row in tracking.runs_frame(
+                experiment, filter_string=f"attributes.run_id = '{_quote(parent)}'", include_parents=True
+            ):
                 rows.setdefault(row["run_id"], row)
     except Exception as exc:  # an unknown experiment: MLflow's wording varies ("Invalid experiment ID", ...)
         if "experiment" not in str(exc).lower():
@@ -177,8 +188,15 @@ def sources(selection: Selection, records: list[RunRecord] | None = None) -> lis
         states = Counter(r.status for r in runs)
         parent = known.get(pid, {})
         sweep = parent.get("sweep") or ", ".join(sorted({r.sweep for r in runs if r.sweep})) or "(no sweep)"
-        out.append({"sweep": sweep, "parent_run_id": pid or "(none)", "status": parent.get("status", ""),
-                    "runs": len(runs), "finished": states[FINISHED],
-                    "failed": sum(states[s] for s in FAILED_STATES), "running": states["RUNNING"]})
+        out.append(
+            {
+                "sweep": sweep,
+                "parent_run_id": pid or "(none)",
+                "status": parent.get("status", ""),
+                "runs": len(runs),
+                "finished": states[FINISHED],
+                "failed": sum(states[s] for s in FAILED_STATES),
+                "running": states["RUNNING"],
+            }
+        )
     return out
-

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import QuadMesh
 from matplotlib.figure import Figure
 
 from motorsweep.metrics import draw_sc_smape
@@ -39,11 +40,17 @@ class FigureResult:
     notes: list[str] = field(default_factory=list)
 
 
-def _save(fig: Figure, out_dir: Path, key: str, dpi: int = 150) -> list[Path]:
+def _save(fig: Figure, out_dir: Path, key: str, dpi: int = 130) -> list[Path]:
+    """`<key>.png` and `<key>.pdf`; the figure is freed afterwards."""
     out_dir.mkdir(parents=True, exist_ok=True)
     files = [out_dir / f"{key}.png", out_dir / f"{key}.pdf"]
-    for p in files:
-        fig.savefig(p, dpi=dpi)
+    for ax in fig.axes:  # histogram meshes as vectors make a slow, heavy PDF: embed them as images
+        for artist in ax.collections:
+            if isinstance(artist, QuadMesh):
+                artist.set_rasterized(True)
+    fig.savefig(files[0], dpi=dpi)
+    fig.set_layout_engine("none")  # the first save laid it out; the PDF keeps those positions
+    fig.savefig(files[1], dpi=dpi)
     fig.clear()
     return files
 
@@ -64,18 +71,25 @@ def _first_seed(runs: list[RunRecord]) -> list[RunRecord]:
     return sorted(runs, key=lambda r: (r.seed if r.seed is not None else 1 << 30, -r.start_time))
 
 
-def sc_smape(key: str, title: str, used: dict[tuple[str, str], list[RunRecord]], out_dir: Path, tmp: Path,
-             hint: str) -> FigureResult:
+def sc_smape(
+    key: str, title: str, used: dict[tuple[str, str], list[RunRecord]], out_dir: Path, tmp: Path, hint: str
+) -> FigureResult:
     """SC-SMAPE 2-D histograms, one column per target, one row per group (e.g. MSE vs TV-weighted MSE),
     from the lowest-seed run of each (group, target) that has `eval/sc_smape_test.npz`."""
-    res = FigureResult(key, title, "Signal complexity of 100-sample windows of the true test signal against "
-                       "the SMAPE of the same window (log count per bin); one run per panel (lowest seed).")
+    res = FigureResult(
+        key,
+        title,
+        "Signal complexity of 100-sample windows of the true test signal against "
+        "the SMAPE of the same window (log count per bin); one run per panel (lowest seed).",
+    )
     pairs: dict[str, list[tuple[str, Any, Any]]] = {}
     for (group, target), runs in used.items():
         for run in _first_seed(runs):
             arrays = _artifact(run.run_id, SC_SMAPE, tmp)
             if arrays is not None and f"{target}/sc" in arrays:
-                pairs.setdefault(target, []).append((group, arrays[f"{target}/sc"], arrays[f"{target}/smape"]))
+                pairs.setdefault(target, []).append(
+                    (group, arrays[f"{target}/sc"], arrays[f"{target}/smape"])
+                )
                 res.run_ids.append(run.run_id)
                 break
         else:
@@ -98,8 +112,10 @@ def prediction(table2: Table, out_dir: Path, tmp: Path, model: str = DIAG) -> Fi
         res.missing = f"no complete {label(model)} cell in Table 2; run the `encdec` sweep."
         return res
     seed = min(best["seeds"], key=lambda s: s["criterion"])
-    res.caption = (f"{label(model)} at W = {best['window']} (seed {seed['seed']}, the lowest validation "
-                   f"SMAPE of Table 2's window), first test experiment, from {PREDICTION}.")
+    res.caption = (
+        f"{label(model)} at W = {best['window']} (seed {seed['seed']}, the lowest validation "
+        f"SMAPE of Table 2's window), first test experiment, from {PREDICTION}."
+    )
     panels = []
     for target in TARGETS:
         run_id = seed["by_target"][target]
@@ -117,7 +133,7 @@ def prediction(table2: Table, out_dir: Path, tmp: Path, model: str = DIAG) -> Fi
     fig = Figure(figsize=(9, 2.4 * len(panels)), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(len(panels), 1, sharex=True, squeeze=False)[:, 0]
-    for ax, (target, steps, true, pred) in zip(axes, panels):
+    for ax, (target, steps, true, pred) in zip(axes, panels, strict=True):
         seconds = np.asarray(steps) / SAMPLE_RATE_HZ
         ax.plot(seconds, true, lw=1.0, label="true")
         ax.plot(seconds, pred, lw=1.0, ls="--", label="predicted")
@@ -132,9 +148,12 @@ def prediction(table2: Table, out_dir: Path, tmp: Path, model: str = DIAG) -> Fi
 
 def metric_vs_window(table2: Table, out_dir: Path) -> FigureResult:
     """Each model's test SMAPE and R² (mean over targets and seeds) against the window, one line per model."""
-    res = FigureResult("fig_metric_window", "Test metrics against window size",
-                       "Test SMAPE and R², averaged over i_d, i_q, torque and seeds, for every window a model "
-                       "ran at (the Table 2 runs).")
+    res = FigureResult(
+        "fig_metric_window",
+        "Test metrics against window size",
+        "Test SMAPE and R², averaged over i_d, i_q, torque and seeds, for every window a model "
+        "ran at (the Table 2 runs).",
+    )
     curves = table2.extra.get("curves", {})
     if not curves:
         res.missing = "no complete Table 2 cell; run the `benchmarks` sweep."
@@ -149,10 +168,11 @@ def metric_vs_window(table2: Table, out_dir: Path) -> FigureResult:
         windows = sorted(curves[key])
         res.run_ids += [rid for w in windows for rid in curves[key][w]["runs"]]
         style = "-" if MODELS[key].family != "encdec" else ":"
-        for ax, metric in zip(axes, ("smape", "r2")):
-            ax.plot(windows, [curves[key][w][metric] for w in windows], style, marker="o", ms=3,
-                    label=label(key))
-    for ax, name in zip(axes, ("test SMAPE [%]", "test R²")):
+        for ax, metric in zip(axes, ("smape", "r2"), strict=True):
+            ax.plot(
+                windows, [curves[key][w][metric] for w in windows], style, marker="o", ms=3, label=label(key)
+            )
+    for ax, name in zip(axes, ("test SMAPE [%]", "test R²"), strict=True):
         ax.set_xscale("log")
         ax.set_xticks(ticks, [str(w) for w in ticks])  # the windows that ran, not powers of ten
         ax.minorticks_off()
@@ -169,10 +189,22 @@ def all_figures(tables: dict[str, Table], out_dir: Path) -> list[FigureResult]:
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
         return [
-            sc_smape("fig_sc_smape_loss", "SC-SMAPE: MSE vs TV-weighted MSE (DiagBiRNN-Skip)",
-                     tables["table3"].extra["runs"], out_dir, tmp, "run the `loss` sweep"),
-            sc_smape("fig_sc_smape_finetune", "SC-SMAPE: simulated vs fine-tuned (sensor test split)",
-                     tables["table4"].extra["runs"], out_dir, tmp, FINETUNE_HINT),
+            sc_smape(
+                "fig_sc_smape_loss",
+                "SC-SMAPE: MSE vs TV-weighted MSE (DiagBiRNN-Skip)",
+                tables["table3"].extra["runs"],
+                out_dir,
+                tmp,
+                "run the `loss` sweep",
+            ),
+            sc_smape(
+                "fig_sc_smape_finetune",
+                "SC-SMAPE: simulated vs fine-tuned (sensor test split)",
+                tables["table4"].extra["runs"],
+                out_dir,
+                tmp,
+                FINETUNE_HINT,
+            ),
             prediction(tables["table2"], out_dir, tmp),
             metric_vs_window(tables["table2"], out_dir),
         ]

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from motorsweep.models import MODELS, build_model, default_config, label, summarize
 from motorsweep.report.collect import FAILED_STATES, RunRecord
@@ -130,7 +131,7 @@ class Table:
             return list(self.columns)
         names, i = [], 0
         for group, span in self.groups:
-            names += [f"{group} {c}".strip() for c in self.columns[i:i + span]]
+            names += [f"{group} {c}".strip() for c in self.columns[i : i + span]]
             i += span
         return names + self.columns[i:]
 
@@ -151,8 +152,9 @@ def to_markdown(table: Table, heading: str = "###") -> str:
     numeric = {j for row in table.rows for j, c in enumerate(row) if isinstance(c, (int, float, Stat))}
     numeric |= {j for j, c in enumerate(table.columns) if c in ("Window", "Parameters", "Seeds")}
     lines.append("| " + " | ".join(header) + " |")
-    lines.append("|" + "|".join(":---" if j == 0 or j not in numeric else "---:" for j in range(len(header)))
-                 + "|")
+    lines.append(
+        "|" + "|".join(":---" if j == 0 or j not in numeric else "---:" for j in range(len(header))) + "|"
+    )
     for texts in table.display_rows():
         lines.append("| " + " | ".join(t.replace("|", "\\|") for t in texts) + " |")
     if table.notes:
@@ -161,10 +163,30 @@ def to_markdown(table: Table, heading: str = "###") -> str:
     return "\n".join(lines) + "\n"
 
 
-_TEX_SPECIAL = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
-                "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}
-_TEX_UNICODE = {"±": r"$\pm$", "²": r"$^2$", "—": "--", "→": r"$\rightarrow$", "†": r"$^\dagger$",
-                "×": r"$\times$", "·": r"$\cdot$", "≥": r"$\geq$", "–": "--", "`": ""}
+_TEX_SPECIAL = {
+    "\\": r"\textbackslash{}",
+    "&": r"\&",
+    "%": r"\%",
+    "$": r"\$",
+    "#": r"\#",
+    "_": r"\_",
+    "{": r"\{",
+    "}": r"\}",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+}
+_TEX_UNICODE = {
+    "±": r"$\pm$",
+    "²": r"$^2$",
+    "—": "--",
+    "→": r"$\rightarrow$",
+    "†": r"$^\dagger$",
+    "×": r"$\times$",
+    "·": r"$\cdot$",
+    "≥": r"$\geq$",
+    "–": "--",
+    "`": "",
+}
 
 
 def tex_escape(text: str) -> str:
@@ -178,8 +200,12 @@ def to_latex(table: Table) -> str:
     """A booktabs `table*` like the paper's: bold header (a spanning group row with \\cmidrule when the
     table has groups), \\midrule between row blocks, caption and label, notes in small print below."""
     ncol = len(table.columns)
-    lines = [r"\begin{table*}[ht]", r"  \centering", r"  \begin{tabular}{l" + "c" * (ncol - 1) + "}",
-             r"    \toprule"]
+    lines = [
+        r"\begin{table*}[ht]",
+        r"  \centering",
+        r"  \begin{tabular}{l" + "c" * (ncol - 1) + "}",
+        r"    \toprule",
+    ]
     if table.groups:
         cells, rules, col = [], [], 1
         for group, span in table.groups:
@@ -202,8 +228,11 @@ def to_latex(table: Table) -> str:
     if table.notes:
         notes = r" \\ ".join(f"[{i}] {tex_escape(n)}" for i, n in enumerate(table.notes, 1))
         lines.append(r"  \par\smallskip{\footnotesize " + notes + "}")
-    lines += [rf"  \caption{{{tex_escape(table.title)}. {tex_escape(table.caption)}}}",
-              rf"  \label{{tab:{table.key}}}", r"\end{table*}"]
+    lines += [
+        rf"  \caption{{{tex_escape(table.title)}. {tex_escape(table.caption)}}}",
+        rf"  \label{{tab:{table.key}}}",
+        r"\end{table*}",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -272,8 +301,10 @@ def status_notes(table: Table, records: list[RunRecord]) -> None:
         table.note(f"{len(failed)} failed run{'s' * (len(failed) > 1)} left out ({listed}).")
     running = [r for r in records if r.status == "RUNNING"]
     if running:
-        table.note(f"{len(running)} run{'s' * (len(running) > 1)} still RUNNING skipped "
-                   f"(not finished, or left by a dead process).")
+        table.note(
+            f"{len(running)} run{'s' * (len(running) > 1)} still RUNNING skipped "
+            f"(not finished, or left by a dead process)."
+        )
 
 
 def latest(records: list[RunRecord], key: Callable[[RunRecord], Any]) -> tuple[list[RunRecord], int]:
@@ -294,15 +325,25 @@ def _target_label(target: str) -> str:
 
 def table1(window: int = 100) -> Table:
     """The 14 architectures from the model code: `summarize(build_model(defaults, window))`."""
-    t = Table("table1", "Table 1: Architectures of the benchmark models and the encoder-decoder variants",
-              f"Read from the model modules (motorsweep.models.summarize), not typed; parameters with one "
-              f"output channel at W = {window} (the feed-forward counts grow with W: 3·W inputs).",
-              ["Model", "Family", "Architecture", "Input", "Output", "Parameters"])
-    for key in MODELS:
-        if key == ENCDECS[0]:
-            t.rules.append(len(t.rows))
-        s = summarize(build_model(default_config(key), window))
-        t.add_row([label(key), MODELS[key].family, s["architecture"], s["input"], s["output"], int(s["params"])])
+    t = Table(
+        "table1",
+        "Table 1: Architectures of the benchmark models and the encoder-decoder variants",
+        f"Read from the model modules (motorsweep.models.summarize), not typed; parameters with one "
+        f"output channel at W = {window} (the feed-forward counts grow with W: 3·W inputs).",
+        ["Model", "Family", "Architecture", "Input", "Output", "Parameters"],
+    )
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # 14 one-window forwards: on a shared machine more threads only contend (10x)
+    try:
+        for key in MODELS:
+            if key == ENCDECS[0]:
+                t.rules.append(len(t.rows))
+            s = summarize(build_model(default_config(key), window))
+            t.add_row(
+                [label(key), MODELS[key].family, s["architecture"], s["input"], s["output"], int(s["params"])]
+            )
+    finally:
+        torch.set_num_threads(threads)
     return t
 
 
@@ -311,7 +352,8 @@ def table1(window: int = 100) -> Table:
 
 def _seed_scores(cell: dict[str, Any]) -> dict[str, Any] | None:
     """Scores of one (model, window, seed) cell: {"criterion", "mae", "smape", "r2", "n_params", "runs",
-    "by_target": {target: run_id}}, or None when a metric is missing. cell: {"single": {target: run}} or {"multi": run}."""
+    "by_target": {target: run_id}}, or None when a metric is missing.
+    cell: {"single": {target: run}} or {"multi": run}."""
     if "multi" in cell:
         run = cell["multi"]
         per_target = {t: run for t in TARGETS}
@@ -319,30 +361,45 @@ def _seed_scores(cell: dict[str, Any]) -> dict[str, Any] | None:
         per_target = cell["single"]
     try:
         crit = float(np.mean([per_target[t].metrics[f"val/{t}/smape"] for t in TARGETS]))
-        scores = {m: float(np.mean([per_target[t].metrics[f"test/{t}/{m}"] for t in TARGETS])) for m in METRICS}
+        scores = {
+            m: float(np.mean([per_target[t].metrics[f"test/{t}/{m}"] for t in TARGETS])) for m in METRICS
+        }
         n_params = per_target[TARGETS[0]].metrics["n_params"]
     except KeyError:
         return None
-    return {"criterion": crit, **scores, "n_params": int(n_params),
-            "runs": sorted({r.run_id for r in per_target.values()}),
-            "by_target": {t: per_target[t].run_id for t in TARGETS}}
+    return {
+        "criterion": crit,
+        **scores,
+        "n_params": int(n_params),
+        "runs": sorted({r.run_id for r in per_target.values()}),
+        "by_target": {t: per_target[t].run_id for t in TARGETS},
+    }
 
 
 def table2(records: list[RunRecord], loss: str = "tv_mse", dataset: str | None = None) -> Table:
     """Benchmark results: the 14 models in the paper's order (see the module docstring for the rule)."""
-    scope = [r for r in records if r.model in MODELS and r.mode == "train" and not r.init_from
-             and not r.sensor and r.window is not None]
+    scope = [
+        r
+        for r in records
+        if r.model in MODELS
+        and r.mode == "train"
+        and not r.init_from
+        and not r.sensor
+        and r.window is not None
+    ]
     other_loss = Counter(r.loss for r in scope if r.loss != loss and r.finished)
     scope = [r for r in scope if r.loss == loss]
     dataset, ds_note = pick_dataset(scope, dataset)
     pool = [r for r in scope if r.dataset == dataset]
     t = Table(
-        "table2", "Table 2: Benchmark results",
+        "table2",
+        "Table 2: Benchmark results",
         "Per model, the window W with the lowest validation SMAPE averaged over i_d, i_q and torque (and "
         "over seeds); scores on the test split averaged over the three targets (MAE mixes A and N·m, as "
         "in the paper); mean ± sample std over the n seeds that ran. Parameters of the single-output model "
         f"(one per target, the paper's protocol). Loss {loss}, dataset {dataset or DASH}.",
-        ["Model", "Window", "Parameters", "Seeds", "MAE", "SMAPE (%)", "R²"])
+        ["Model", "Window", "Parameters", "Seeds", "MAE", "SMAPE (%)", "R²"],
+    )
     runs, n_dupes = latest(pool, lambda r: (r.model, r.window, r.target, r.seed))
 
     # (model, window, seed) -> {"single": {target: run}, "multi": run}
@@ -384,24 +441,36 @@ def table2(records: list[RunRecord], loss: str = "tv_mse", dataset: str | None =
             row = t.add_row([name] + [None] * 6)
             had = [r for r in pool if r.model == key and r.finished]
             if had:
-                t.note(f"{label(key)}: no complete cell (a seed needs a finished run for each of i_d, i_q, "
-                       f"torque, or one target=all run): {'; '.join(incomplete[:4])}; run the `{sweep}` "
-                       f"sweep.", row)
+                t.note(
+                    f"{label(key)}: no complete cell (a seed needs a finished run for each of i_d, i_q, "
+                    f"torque, or one target=all run): {'; '.join(incomplete[:4])}; run the `{sweep}` "
+                    f"sweep.",
+                    row,
+                )
             else:
                 t.note(f"No finished run; run the `{sweep}` sweep.", row)
             continue
-        curves[key] = {w: {**{m: float(np.mean([s[m] for s in seeds])) for m in (*METRICS, "criterion")},
-                           "runs": [rid for s in seeds for rid in s["runs"]]}
-                       for w, seeds in chosen.items()}
+        curves[key] = {
+            w: {
+                **{m: float(np.mean([s[m] for s in seeds])) for m in (*METRICS, "criterion")},
+                "runs": [rid for s in seeds for rid in s["runs"]],
+            }
+            for w, seeds in chosen.items()
+        }
         window = min(chosen, key=lambda w: (curves[key][w]["criterion"], w))
         seeds = chosen[window]
         best[key] = {"window": window, "protocol": protocol, "seeds": seeds}
-        row = t.add_row([name, window, seeds[0]["n_params"], len(seeds)]
-                        + [Stat.of(s[m] for s in seeds) for m in METRICS],
-                        [rid for s in seeds for rid in s["runs"]])
+        row = t.add_row(
+            [name, window, seeds[0]["n_params"], len(seeds)]
+            + [Stat.of(s[m] for s in seeds) for m in METRICS],
+            [rid for s in seeds for rid in s["runs"]],
+        )
         if protocol == "multi":
-            t.note(f"{MULTI_MARK} One multi-output run (target=all) per seed: no complete single-output "
-                   f"cell; its parameters are the 3-output model's.", row)
+            t.note(
+                f"{MULTI_MARK} One multi-output run (target=all) per seed: no complete single-output "
+                f"cell; its parameters are the 3-output model's.",
+                row,
+            )
         if incomplete:
             t.note(f"{label(key)}: incomplete cells not counted: {'; '.join(incomplete[:4])}.", row)
     status_notes(t, pool)
@@ -430,10 +499,14 @@ def _per_target(t: Table, groups: dict[str, list[RunRecord]], hint: str) -> dict
             chosen = [r for r in runs if r.target == target]
             if not chosen:
                 chosen = [r for r in runs if r.target == "all"]
-            used[(name, target)] = [r for r in chosen if all(f"test/{target}/{m}" in r.metrics for m in METRICS)]
+            used[(name, target)] = [
+                r for r in chosen if all(f"test/{target}/{m}" in r.metrics for m in METRICS)
+            ]
             if len(used[(name, target)]) < len(chosen):
-                t.note(f"{name}: {len(chosen) - len(used[(name, target)])} run(s) without test scores for "
-                       f"{target} left out.")
+                t.note(
+                    f"{name}: {len(chosen) - len(used[(name, target)])} run(s) without test scores for "
+                    f"{target} left out."
+                )
         if n_dupes:
             t.note(f"{name}: {n_dupes} older finished run(s) of a configuration that ran again left out.")
     for target in TARGETS:
@@ -448,7 +521,9 @@ def _per_target(t: Table, groups: dict[str, list[RunRecord]], hint: str) -> dict
             cells += [Stat.of(r.metrics[f"test/{target}/{m}"] for r in runs) for m in METRICS]
         row = t.add_row(cells, ids)
         if multi:
-            t.note(f"{MULTI_MARK} from multi-output runs (target=all): no single-output run of this target.", row)
+            t.note(
+                f"{MULTI_MARK} from multi-output runs (target=all): no single-output run of this target.", row
+            )
         for name in groups:
             if not used[(name, target)]:
                 t.note(f"{name}: no finished run; {hint}.", row)
@@ -457,17 +532,31 @@ def _per_target(t: Table, groups: dict[str, list[RunRecord]], hint: str) -> dict
 
 def table3(records: list[RunRecord], window: int = 100, dataset: str | None = None) -> Table:
     """DiagBiRNN-Skip at `window`, trained with MSE vs TV-weighted MSE, per target, on test."""
-    scope = [r for r in records if r.model == DIAG and r.mode == "train" and not r.init_from and not r.sensor
-             and r.window == window and r.loss in ("mse", "tv_mse")]
+    scope = [
+        r
+        for r in records
+        if r.model == DIAG
+        and r.mode == "train"
+        and not r.init_from
+        and not r.sensor
+        and r.window == window
+        and r.loss in ("mse", "tv_mse")
+    ]
     dataset, ds_note = pick_dataset(scope, dataset)
     pool = [r for r in scope if r.dataset == dataset]
     cols = ["Seeds", "MAE", "SMAPE (%)", "R²"]
-    t = Table("table3", "Table 3: MSE vs TV-weighted MSE loss",
-              f"DiagBiRNN-Skip at W = {window} trained with each loss; test split, per target; mean ± sample "
-              f"std over the seeds that ran. Dataset {dataset or DASH}.",
-              ["Quantity", *cols, *cols], groups=[("", 1), ("MSE loss", 4), ("TV-weighted MSE loss", 4)])
-    groups = {"MSE loss": [r for r in pool if r.loss == "mse"],
-              "TV-weighted MSE loss": [r for r in pool if r.loss == "tv_mse"]}
+    t = Table(
+        "table3",
+        "Table 3: MSE vs TV-weighted MSE loss",
+        f"DiagBiRNN-Skip at W = {window} trained with each loss; test split, per target; mean ± sample "
+        f"std over the seeds that ran. Dataset {dataset or DASH}.",
+        ["Quantity", *cols, *cols],
+        groups=[("", 1), ("MSE loss", 4), ("TV-weighted MSE loss", 4)],
+    )
+    groups = {
+        "MSE loss": [r for r in pool if r.loss == "mse"],
+        "TV-weighted MSE loss": [r for r in pool if r.loss == "tv_mse"],
+    }
     used = _per_target(t, groups, "run the `loss` sweep")
     status_notes(t, pool)
     if ds_note:
@@ -479,18 +568,27 @@ def table3(records: list[RunRecord], window: int = 100, dataset: str | None = No
 def table4(records: list[RunRecord], dataset: str | None = None) -> Table:
     """DiagBiRNN-Skip on the sensor domain's test split: simulation-trained weights scored there
     (mode=evaluate) vs weights fine-tuned there (mode=train, init_from set), per target."""
-    scope = [r for r in records if r.model == DIAG and r.sensor
-             and (r.mode == "evaluate" or (r.mode == "train" and r.init_from))]
+    scope = [
+        r
+        for r in records
+        if r.model == DIAG and r.sensor and (r.mode == "evaluate" or (r.mode == "train" and r.init_from))
+    ]
     dataset, ds_note = pick_dataset(scope, dataset)
     pool = [r for r in scope if r.dataset == dataset]
     cols = ["Seeds", "MAE", "SMAPE (%)", "R²"]
-    t = Table("table4", "Table 4: Simulated vs fine-tuned model on the sensor domain",
-              "DiagBiRNN-Skip on the sensor-domain test split, per target: the model trained on simulation "
-              "(evaluation runs, mode=evaluate) and the same model fine-tuned on the sensor domain's "
-              f"fine-tuning split (init_from set); mean ± sample std over seeds. Dataset {dataset or DASH}.",
-              ["Quantity", *cols, *cols], groups=[("", 1), ("Simulated model", 4), ("Fine-tuned model", 4)])
-    groups = {"Simulated model": [r for r in pool if r.mode == "evaluate"],
-              "Fine-tuned model": [r for r in pool if r.mode == "train"]}
+    t = Table(
+        "table4",
+        "Table 4: Simulated vs fine-tuned model on the sensor domain",
+        "DiagBiRNN-Skip on the sensor-domain test split, per target: the model trained on simulation "
+        "(evaluation runs, mode=evaluate) and the same model fine-tuned on the sensor domain's "
+        f"fine-tuning split (init_from set); mean ± sample std over seeds. Dataset {dataset or DASH}.",
+        ["Quantity", *cols, *cols],
+        groups=[("", 1), ("Simulated model", 4), ("Fine-tuned model", 4)],
+    )
+    groups = {
+        "Simulated model": [r for r in pool if r.mode == "evaluate"],
+        "Fine-tuned model": [r for r in pool if r.mode == "train"],
+    }
     used = _per_target(t, groups, FINETUNE_HINT)
     status_notes(t, pool)
     if ds_note:
