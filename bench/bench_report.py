@@ -6,9 +6,11 @@
 Fills the store through MlflowClient (one create_run + one log_batch + set_terminated per run) with runs
 shaped like the paper's sweeps: the 8 benchmark models over 10 windows, the 6 encoder-decoders at W=100,
 MSE runs for Table 3, sensor evaluation and fine-tuned runs for Table 4, all per target and over seeds,
-plus failed runs; about 80 params, the final val/test metrics and 5 epochs of loss history each; SC-SMAPE
-and prediction artifacts for the DiagBiRNN-Skip runs only (the figures read those). Then times the report
-CLI in a subprocess, interpreter start and imports included, as `make tables` runs it. Target: under 10 s.
+plus failed runs; 60 params each (a flattened motorsweep config has 59), the final val/test metrics and 5
+epochs of loss history; SC-SMAPE and prediction artifacts on the DiagBiRNN-Skip runs (the figures read a
+few). Then times the report CLI in a subprocess, interpreter start and imports included, as `make tables`
+runs it; prints wall and CPU seconds (on a shared machine the CPU figure is the steadier one).
+Target: under 10 s.
 """
 
 from __future__ import annotations
@@ -152,9 +154,9 @@ def fill(uri: str, n: int, tmp: Path) -> float:
                 for m in ("mae", "rmse", "smape", "r2"):
                     v = float(rng.random() * 10)
                     metrics += [Metric(f"{split}/{t}/{m}", v, now, 0), Metric(f"{split}/mean/{m}", v, now, 0)]
-        params = [Param(f"group{i // 10}.key{i % 10}", f"value-{i}") for i in range(80)]
+        params = [Param(f"group{i // 10}.key{i % 10}", f"value-{i}") for i in range(60)]
         client.log_batch(rid, metrics=metrics, params=params)
-        if c["model"] == DIAG and c["seed"] == 0 and "failure" not in c:
+        if c["model"] == DIAG and "failure" not in c:  # what a real run stores; the figures read a few
             client.log_artifact(rid, str(sc[t]), "eval")
             client.log_artifact(rid, str(pred[t]), "eval")
         client.set_terminated(rid, c.get("status", "FINISHED"))
