@@ -388,6 +388,7 @@ def test_all_formats_figures_and_index(filled, built):
             assert (out / f"{key}.{ext}").stat().st_size > 0
         tex = (out / f"{key}.tex").read_text()
         assert r"\toprule" in tex and r"\midrule" in tex and r"\bottomrule" in tex and "\\label{tab:" in tex
+        assert "\\\\ [" not in tex  # LaTeX would read "[n]" after a line break as a length
     assert r"\cmidrule(lr){2-5}" in (out / "table3.tex").read_text()
     drawn = {f.key for f in report.figures if not f.missing}
     assert drawn == {"fig_sc_smape_loss", "fig_prediction", "fig_metric_window"}

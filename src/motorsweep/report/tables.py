@@ -226,7 +226,8 @@ def to_latex(table: Table) -> str:
         lines.append("    " + " & ".join(tex_escape(t) for t in texts) + r" \\")
     lines += [r"    \bottomrule", r"  \end{tabular}"]
     if table.notes:
-        notes = r" \\ ".join(f"[{i}] {tex_escape(n)}" for i, n in enumerate(table.notes, 1))
+        # \par between notes, not \\: "\\ [2]" would read [2] as a line-spacing argument
+        notes = "".join(rf"[{i}] {tex_escape(n)}\par " for i, n in enumerate(table.notes, 1))
         lines.append(r"  \par\smallskip{\footnotesize " + notes + "}")
     lines += [
         rf"  \caption{{{tex_escape(table.title)}. {tex_escape(table.caption)}}}",
