@@ -409,6 +409,10 @@ def test_all_formats_figures_and_index(filled, built):
         assert f"| {sweep} | `{parent}` |" in index
     assert "| benchmarks | `{}` | FINISHED | 25 | 22 | 2 | 1 |".format(filled.parents["benchmarks"]) in index
     assert "from 3 runs: sweep encdec" in index  # the prediction figure's source
+    page = (out / "index.html").read_text()
+    assert all(f"<h3 id='{k}'>" in page for k in report.tables) and all(
+        f"src='{k}.png'" in page for k in drawn
+    )
 
 
 def test_table1_from_the_model_code(tmp_path):

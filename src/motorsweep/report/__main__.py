@@ -19,7 +19,7 @@ from motorsweep import paths
 def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         prog="python -m motorsweep.report",
-        description=__doc__.split("\n")[0],
+        description=__doc__.split("\n")[0].split(": ", 1)[1],
         epilog=__doc__.split("\n", 2)[2],
         formatter_class=argparse.RawTextHelpFormatter,
     )
@@ -32,7 +32,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         metavar="NAME",
         action="append",
         default=[],
-        help="only runs tagged motorsweep.sweep=NAME (repeat for several)",
+        help="only runs tagged motorsweep.sweep=NAME (repeat for several); a job skipped because\n"
+        "another sweep already ran it keeps that sweep's tag, so name both: --sweep encdec --sweep loss",
     )
     which.add_argument("--filter", metavar="CLAUSE", help="an MLflow search clause, e.g. \"tags.x = 'y'\"")
     p.add_argument("--out", default=None, help="output folder (default: <root>/reports)")

@@ -1,7 +1,8 @@
-"""Tables + figures + index page under one folder: `build_report(selection, out_dir)`."""
+"""Tables, figures and index pages (index.md, index.html) in one folder: `build_report(selection, out)`."""
 
 from __future__ import annotations
 
+import html
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -99,6 +100,61 @@ def _index(selection: Selection, report: Report, out_dir: Path) -> Path:
     return path
 
 
+_STYLE = (
+    "body{font-family:sans-serif;max-width:75em;margin:2em auto}table{border-collapse:collapse}"
+    "td,th{padding:.2em .6em;border-bottom:1px solid #ccc;text-align:right}td:first-child{text-align:left}"
+    "img{max-width:100%}.notes{font-size:90%}"
+)
+
+
+def _index_html(selection: Selection, report: Report, out_dir: Path) -> Path:
+    """index.html: the same content as index.md for a browser (tables as HTML, figures inline)."""
+    esc = html.escape
+    parts = [
+        f"<!doctype html><meta charset='utf-8'><title>motorsweep report</title><style>{_STYLE}</style>",
+        "<h1>motorsweep report</h1>",
+        f"<p>Generated {time.strftime('%Y-%m-%d %H:%M:%S')} from <code>{esc(selection.tracking_uri)}</code>,"
+        f" {esc(selection.source)}.</p>",
+    ]
+    if selection.problem:
+        parts.append(f"<p><b>No runs read: {esc(selection.problem)}.</b> Every table shows dashes.</p>")
+    parts.append(
+        "<h2>Runs read</h2><table><tr><th>sweep</th><th>parent run</th><th>parent status</th><th>runs"
+        "</th><th>finished</th><th>failed</th><th>running</th></tr>"
+    )
+    for s in sources(selection):
+        parts.append(
+            "<tr>"
+            + "".join(
+                f"<td>{esc(str(s[k]) or '—')}</td>"
+                for k in ("sweep", "parent_run_id", "status", "runs", "finished", "failed", "running")
+            )
+            + "</tr>"
+        )
+    parts.append("</table><h2>Tables</h2>")
+    for table in report.tables.values():
+        where = "from the model code" if table.key == "table1" else _where(selection, table.run_ids())
+        links = " · ".join(f"<a href='{table.key}.{e}'>{table.key}.{e}</a>" for e in ("md", "tex", "csv"))
+        parts += [tabs.to_html(table), f"<p>Source: {esc(where)}. Files: {links}</p>"]
+    parts.append("<h2>Figures</h2>")
+    for fig in report.figures:
+        parts.append(f"<h3>{esc(fig.title)}</h3>")
+        if fig.missing:
+            parts.append(f"<p>Not drawn: {esc(fig.missing)}</p>")
+            continue
+        png, pdf = fig.files
+        parts += [
+            f"<p>{esc(fig.caption)}</p>",
+            f"<img src='{png.name}' alt='{esc(fig.title)}'>",
+            f"<p>Source: {esc(_where(selection, set(fig.run_ids)))}. Files: <a href='{png.name}'>"
+            f"{png.name}</a> · <a href='{pdf.name}'>{pdf.name}</a></p>",
+        ]
+        parts += [f"<p>Note: {esc(n)}</p>" for n in fig.notes]
+    path = out_dir / "index.html"
+    path.write_text("\n".join(parts) + "\n")
+    return path
+
+
 def build_report(
     selection: Selection,
     out_dir: str | Path,
@@ -106,7 +162,7 @@ def build_report(
     dataset: str | None = None,
     window: int = 100,
 ) -> Report:
-    """Write Tables 1-4 (.md, .tex, .csv), the figures (.png, .pdf) and index.md under `out_dir`.
+    """Write Tables 1-4 (.md, .tex, .csv), the figures (.png, .pdf), index.md and index.html under `out_dir`.
 
     loss: the loss of the Table 2 runs (the paper trains every model with tv_mse); dataset: the simulated
     dataset of Tables 2 and 3 (default: the one with most finished runs); window: Table 3's window and the
@@ -132,5 +188,5 @@ def build_report(
         files += f.files
     seconds["figures"] = time.perf_counter() - t0
     report = Report(out_dir, tables, figures, out_dir / "index.md", files, seconds)
-    files.append(_index(selection, report, out_dir))
+    files += [_index(selection, report, out_dir), _index_html(selection, report, out_dir)]
     return report

@@ -19,6 +19,7 @@ Of several finished runs of one configuration (model, window, loss, target, seed
 from __future__ import annotations
 
 import csv
+import html
 import math
 from collections import Counter
 from collections.abc import Callable, Iterable
@@ -161,6 +162,23 @@ def to_markdown(table: Table, heading: str = "###") -> str:
         lines.append("")
         lines += [f"[{i}] {n}  " for i, n in enumerate(table.notes, 1)]
     return "\n".join(lines) + "\n"
+
+
+def to_html(table: Table) -> str:
+    """The table as an HTML fragment: heading, caption, <table> (group header row when grouped), notes."""
+    esc = html.escape
+    parts = [f"<h3 id='{table.key}'>{esc(table.title)}</h3>", f"<p>{esc(table.caption)}</p>", "<table>"]
+    if table.groups:
+        parts.append(
+            "<tr>" + "".join(f"<th colspan='{span}'>{esc(g)}</th>" for g, span in table.groups) + "</tr>"
+        )
+    parts.append("<tr>" + "".join(f"<th>{esc(c)}</th>" for c in table.columns) + "</tr>")
+    for texts in table.display_rows():
+        parts.append("<tr>" + "".join(f"<td>{esc(t)}</td>" for t in texts) + "</tr>")
+    parts.append("</table>")
+    if table.notes:
+        parts.append("<ol class='notes'>" + "".join(f"<li>{esc(n)}</li>" for n in table.notes) + "</ol>")
+    return "\n".join(parts) + "\n"
 
 
 _TEX_SPECIAL = {
