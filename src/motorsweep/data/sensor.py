@@ -11,7 +11,9 @@ What it is, in the order the numbers are made:
      R_th P_cu - T, and R(T) = R20 (1 + 0.0039 (T - 20)) for Rs and Rr. The experiments are one session
      recorded in order: with ``chain``, each starts at the temperature the previous one ended at.
   3. ``dead_time``: the inverter's dead-time error, -U_dt sign(i_x) per phase (smoothed over band_a),
-     added to the plant's voltage in the drive's frame; the logged u_d, u_q stay the command.
+     added to the plant's voltage in the drive's frame; the logged u_d, u_q stay the command. It acts
+     inside the kernel: per 250 us control period, from the phase currents at the period's start and
+     the frame angle at its middle, held over the period like the voltage (kernel.py).
 
 **The operating conditions** (``operating``): like the paper's test bench, a load machine holding the
 speed while the load steps through plateaus: ``n_experiments - n_sweeps`` experiments at fixed speeds
@@ -26,7 +28,8 @@ has ``enabled`` and its own parameters):
      ripple at the stator frequency, unequal gains at twice it.
   5. ``current_noise``: white Gaussian noise per phase, A.
   6. ``current_adc``: quantisation, ``bits`` over +-``range_a`` (12 bit, +-30 A: 60/4096 A steps),
-     clipped to the range; then abc -> dq with the same angle.
+     clipped to the range; then abc -> dq with the same angle (the three phases' common part, their
+     zero sequence, does not exist in dq and is dropped there, as in a drive).
   7. ``speed_encoder``: an incremental encoder of ``counts_per_rev`` counts; the logged speed is the
      count difference over one 4 ms sample (the position integrated from the simulated speed by the
      trapezoid rule), plus white noise, electrical rad/s.
