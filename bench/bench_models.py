@@ -64,6 +64,9 @@ def main() -> None:
     ap.add_argument("--skip-throughput", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    # as the trainer does (train/job.py): gradients through the diagonal recurrence decay like u**k and
+    # reach float32's denormal range, where x86 arithmetic is ~100x slower
+    torch.set_flush_denormal(True)
     torch.manual_seed(0)
     device = torch.device(args.device)
     x = torch.randn(args.batch, 3, args.window, device=device)

@@ -137,7 +137,7 @@ def test_joblib_multirun_logs_four_children_under_one_parent_then_skips(home, tm
         assert len(child_runs(store)) == 4
 
 
-def test_killed_sweep_restarts_and_finishes_each_config_once(home, store):
+def test_killed_sweep_restarts_and_finishes_each_config_once(home, store, tmp_path):
     args = [
         "-m",
         "model=ffnn_shallow",
@@ -148,27 +148,30 @@ def test_killed_sweep_restarts_and_finishes_each_config_once(home, store):
         "trainer.patience=100",
     ]
     env = dict(os.environ, MOTORSWEEP_HOME=str(home))
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "motorsweep", *args],
-        cwd=REPO,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
+    log = tmp_path / "first_attempt.log"
+    with open(log, "w") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "motorsweep", *args],
+            cwd=REPO,
+            env=env,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
     deadline = time.time() + 240
     try:
         while time.time() < deadline:
             time.sleep(0.5)
+            if proc.poll() is not None:
+                pytest.fail(f"the sweep ended before it could be interrupted:\n{log.read_text()[-4000:]}")
             try:
                 s = [r.info.status for r in child_runs(store)]
             except Exception:  # store or experiment not created yet
                 continue
             if s.count("FINISHED") >= 1 and "RUNNING" in s:
                 break
-            assert proc.poll() is None, "the sweep ended before it could be interrupted"
         else:
-            pytest.fail("no run was seen running in time")
+            pytest.fail(f"no run was seen running in time:\n{log.read_text()[-4000:]}")
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()

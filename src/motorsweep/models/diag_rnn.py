@@ -33,9 +33,30 @@ the whole-tensor passes, not Python's per-op overhead, dominate, so TorchScript 
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import torch
 from torch import nn
 from torch.autograd.function import once_differentiable
+
+
+@contextmanager
+def _one_cpu_thread(t: torch.Tensor):
+    """Run the per-step loop on one CPU thread.
+
+    Each step is a handful of tiny elementwise ops; with two or more intra-op threads every op pays an
+    OpenMP fork/join, which costs far more than the op itself (measured here: 1.4-6 ms per step with 2
+    threads on a busy machine vs 20-60 us with 1). Whole-tensor work outside the loop keeps all threads.
+    """
+    n = torch.get_num_threads()
+    if t.device.type != "cpu" or n == 1:
+        yield
+        return
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
 
 
 def _per_direction(p: torch.Tensor, d: int) -> torch.Tensor:
@@ -65,12 +86,13 @@ class _DiagBiRecurrence(torch.autograd.Function):
         hb = torch.addcmul(_per_direction(b, 1), _per_direction(w, 1), x)
         sf, sb = hf.unbind(1), hb.unbind(1)  # per-step (B, C) views
         uf, ub = _per_direction(u, 0), _per_direction(u, 1)
-        sf[0].tanh_()
-        sb[last].tanh_()
-        for t in range(1, last + 1):
-            s = last - t  # the backward direction's t-th step, in time order
-            sf[t].addcmul_(uf, sf[t - 1]).tanh_()
-            sb[s].addcmul_(ub, sb[s + 1]).tanh_()
+        with _one_cpu_thread(x):
+            sf[0].tanh_()
+            sb[last].tanh_()
+            for t in range(1, last + 1):
+                s = last - t  # the backward direction's t-th step, in time order
+                sf[t].addcmul_(uf, sf[t - 1]).tanh_()
+                sb[s].addcmul_(ub, sb[s + 1]).tanh_()
         ctx.save_for_backward(x, hf, hb, w, u, b)
         return hf, hb
 
@@ -87,13 +109,14 @@ class _DiagBiRecurrence(torch.autograd.Function):
         gb = torch.addcmul(one, hb, hb, value=-1.0).unbind(1)
         sf, sb = dzf.unbind(1), dzb.unbind(1)
         uf, ub = _per_direction(u, 0), _per_direction(u, 1)
-        sf[last].mul_(gf[last])
-        sb[0].mul_(gb[0])
-        for t in range(last - 1, -1, -1):
-            s = last - t
-            # h_t feeds its own output and, through u, the next step of its own direction
-            sf[t].addcmul_(uf, sf[t + 1]).mul_(gf[t])
-            sb[s].addcmul_(ub, sb[s - 1]).mul_(gb[s])
+        with _one_cpu_thread(x):
+            sf[last].mul_(gf[last])
+            sb[0].mul_(gb[0])
+            for t in range(last - 1, -1, -1):
+                s = last - t
+                # h_t feeds its own output and, through u, the next step of its own direction
+                sf[t].addcmul_(uf, sf[t + 1]).mul_(gf[t])
+                sb[s].addcmul_(ub, sb[s - 1]).mul_(gb[s])
 
         def total(g: torch.Tensor) -> torch.Tensor:
             return g.sum((0, 1))  # over batch and time: (B, L, C) -> (C,)
@@ -104,6 +127,10 @@ class _DiagBiRecurrence(torch.autograd.Function):
                 dx = (dzf + dzb).mul_(w)
             else:
                 dx = torch.addcmul(dzf * w[0], dzb, w[1])
+            # x reached us as a channel-major (B, C, L) tensor transposed to (B, L, C): hand dx back in
+            # that memory layout, so the convolution before us gets a contiguous gradient (a transposed
+            # one sends its backward down a path several times slower).
+            dx = dx.transpose(1, 2).contiguous().transpose(1, 2)
         if ctx.needs_input_grad[1]:
             dw = total((dzf + dzb) * x) if w.dim() == 1 else torch.stack((total(dzf * x), total(dzb * x)))
         if ctx.needs_input_grad[2]:

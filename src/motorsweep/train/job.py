@@ -144,6 +144,10 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
     if tcfg.threads:
         torch.set_num_threads(tcfg.threads)
     seed_everything(cfg["seed"])
+    # Gradients through a recurrence decay like u**k (the diagonal RNN starts at |u| ~ 0.01) and reach
+    # float32's denormal range within a few dozen steps, where x86 arithmetic is ~100x slower: the
+    # convolutions' backward got 3-4x slower. Flushing denormals to zero changes no meaningful digit.
+    torch.set_flush_denormal(True)
     device = pick_device(tcfg.device)
     ds = ensure_dataset(cfg["dataset"])
 
