@@ -10,8 +10,8 @@ S ?= benchmarks
 ARGS ?=
 # SCALE=paper runs a sweep on the 100-h dataset with full training (a GPU machine); cpu is the default.
 SCALE ?= cpu
-SCALE_ARGS := $(if $(filter paper,$(SCALE)),dataset=sim trainer=paper,)
-SWEEPS := benchmarks encdec loss
+SCALE_ARGS := scale=$(SCALE)
+SWEEPS := benchmarks encdec loss finetune
 
 .DEFAULT_GOAL := help
 .PHONY: help install demo test test-slow test-all bench data plot ui sweep sweeps tables reproduce lint clean

@@ -6,6 +6,7 @@ defaults:
   - loss: tv_mse
   - dataset: cpu
   - trainer: cpu
+  - scale: null       # sweeps pick cpu; scale=paper for the paper's
   - _self_
 
 window: 100        # input length W; sweep with window=5,10,20 or window='range(5,205,5)'

@@ -1,15 +1,16 @@
-# CPU scale: short training a laptop finishes (an epoch is a random subset of the training windows).
+# CPU scale: short training a laptop finishes in seconds per run (an epoch is a random subset of the
+# training windows): 4 epochs x 32 batches of 128.
 optimizer: adam
-lr: 1.0e-3
+lr: 2.0e-3
 weight_decay: 0.0
 lr_schedule: cosine
-batch_size: 256
-epochs: 8
-patience: 3
+batch_size: 128
+epochs: 4
+patience: 2
 grad_clip: 1.0
 train_stride: 1
-windows_per_epoch: 20000
-val_windows: 10000
+windows_per_epoch: 4096
+val_windows: 2048
 device: auto
 amp: true
 num_workers: 0

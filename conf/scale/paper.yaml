@@ -1,0 +1,6 @@
+# @package _global_
+# The paper's scale: the 100-h dataset, full training, every validation and test experiment scored;
+# one job at a time on the machine's accelerator (or hydra/launcher=slurm for a cluster).
+defaults:
+  - override /dataset: sim
+  - override /trainer: paper
