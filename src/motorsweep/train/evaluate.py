@@ -69,15 +69,23 @@ def predict_experiment(
             for i in range(0, len(starts), batch_size)
         ]
         return torch.cat(outs).cpu().numpy()
-    # seq2seq: non-overlapping tiles, the last one aligned with the end of the experiment.
-    starts = np.unique(np.r_[np.arange(0, T - window + 1, window), T - window])
-    full = torch.empty(T, model_out_channels(model, views[:1]), device=device)
+    # seq2seq: windows every W//2 steps (the last one aligned with the end); each step takes the
+    # prediction of the window whose centre is nearest, so no step is scored at a window's edge, where
+    # a recurrence has no history yet and a convolution sees zero context.
+    hop = max(window // 2, 1)
+    starts = np.unique(np.r_[np.arange(0, T - window + 1, hop), T - window])
+    centres = starts + window / 2
+    right = np.clip(np.searchsorted(centres, steps), 0, len(starts) - 1)  # centres are sorted
+    left = np.maximum(right - 1, 0)
+    nearest = np.where(np.abs(centres[left] - steps) <= np.abs(centres[right] - steps), left, right)
+    offset = steps - starts[nearest]
+    out = np.empty((len(steps), model_out_channels(model, views[:1])), dtype=np.float32)
     for i in range(0, len(starts), batch_size):
         s = torch.as_tensor(starts[i : i + batch_size], device=device)
-        pred = model(views[s]).float()  # (b, C_out, W)
-        idx = s[:, None] + torch.arange(window, device=device)[None, :]
-        full[idx.reshape(-1)] = pred.permute(0, 2, 1).reshape(-1, pred.shape[1])
-    return full[torch.as_tensor(steps, device=device)].cpu().numpy()
+        pred = model(views[s]).float().cpu().numpy()  # (b, C_out, W)
+        sel = (nearest >= i) & (nearest < i + batch_size)
+        out[sel] = pred[nearest[sel] - i, :, offset[sel]]
+    return out
 
 
 def model_out_channels(model: torch.nn.Module, probe: torch.Tensor) -> int:
