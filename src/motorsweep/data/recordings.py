@@ -47,6 +47,9 @@ from motorsweep import paths
 from motorsweep.data.store import DatasetConfigError, DatasetError, file_sha256
 from motorsweep.signals import CHANNELS, SAMPLE_RATE_HZ
 
+# Bump whenever the import's numbers change for the same files and config (datasets hash it).
+RECORDINGS_VERSION = "1.0.0"
+
 REQUIRED = tuple(c for c in CHANNELS if c not in ("speed_ref", "load_ref"))
 FORMATS = (".mat", ".csv", ".parquet")
 
@@ -442,6 +445,7 @@ def describe(cfg: RecordingsDatasetConfig) -> dict[str, Any]:
     return {
         "kind": "recordings",
         "sample_rate_hz": SAMPLE_RATE_HZ,
+        "recordings_version": RECORDINGS_VERSION,
         "folder": str(folder(cfg)),
         "glob": cfg.glob,
         "files": [{"name": p.name, "bytes": p.stat().st_size, "sha256": _sha(p)} for p in files],

@@ -62,6 +62,9 @@ from motorsweep.data.recordings import FinetuneSplit, finetune_labels, split_pie
 from motorsweep.data.store import DatasetConfigError, DatasetError
 from motorsweep.signals import CHANNELS, SAMPLE_RATE_HZ
 
+# Bump whenever this module's numbers change for the same config (datasets hash it, like SIM_VERSION).
+SENSOR_VERSION = "1.0.0"
+
 I_D, I_Q, OMEGA_R, OMEGA_S, TORQUE = (
     CHANNELS.index(c) for c in ("i_d", "i_q", "omega_r", "omega_s", "torque")
 )
@@ -556,6 +559,7 @@ def describe(cfg: SensorDatasetConfig) -> dict[str, Any]:
         "seed": cfg.seed,
         "split": dataclasses.asdict(cfg.split),
         "sim_version": sim.SIM_VERSION,
+        "sensor_version": SENSOR_VERSION,
         "sim_config": dataclasses.asdict(sim_config(cfg)),
         "stages": list(STAGES),
         "config": conf,
