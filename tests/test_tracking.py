@@ -173,6 +173,36 @@ def test_child_runs_nest_under_a_parent_and_read_back(exp_id):
     assert [r["run_name"] for r in only_w5] == ["w5"]
 
 
+def test_runs_frame_sqlite_read_equals_search_runs(exp_id):
+    # The direct SQLite read must give exactly what search_runs gives: names, status, times, tags, params,
+    # latest metrics (NaN included), order, parents, filters; a deleted run is left out by both.
+    with RunLogger(exp_id, "sweep", {"motorsweep.kind": "parent", "motorsweep.sweep": "s"}) as parent:
+        for w in (5, 10, 20):
+            with RunLogger(exp_id, f"w{w}", {"motorsweep.window": str(w), "motorsweep.sweep": "s"},
+                           parent_run_id=parent.run_id) as child:
+                child.log_params({"model.name": "lstm", "window": w})
+                for step in range(3):
+                    child.log_metrics({"val/loss": 1.0 / (step + 1), "test/i_d/mae": w / 100}, step=step)
+                child.log_metrics({"odd": float("nan")})
+    with pytest.raises(RuntimeError), RunLogger(exp_id, "broken", {"motorsweep.sweep": "s"}):
+        raise RuntimeError("boom")
+    with RunLogger(exp_id, "gone") as gone:
+        pass
+    MlflowClient().delete_run(gone.run_id)
+
+    def same(**kwargs) -> list[dict]:
+        direct = tracking.runs_frame(exp_id, **kwargs)
+        searched = tracking.runs_frame(exp_id, direct=False, **kwargs)
+        assert repr(direct) == repr(searched), kwargs  # repr: NaN == NaN, and the key order counts
+        return direct
+
+    assert len(same()) == 4 and len(same(include_parents=True)) == 5
+    assert [r["run_name"] for r in same(parent_run_id=parent.run_id)] == ["w20", "w10", "w5"]
+    assert len(same(filter_string="tags.`motorsweep.window` = '5' and tags.`motorsweep.sweep` = 's'")) == 1
+    assert len(same(filter_string="tags.`motorsweep.window` != '5'")) == 2  # not a tag equality: search_runs
+    assert same(parent_run_id=parent.run_id)[0]["params"] == {"model.name": "lstm", "window": "20"}
+
+
 # -- resume
 
 

@@ -6,11 +6,14 @@ Runs are written through `MlflowClient` with explicit run ids rather than MLflow
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
 import logging
 import os
+import re
+import sqlite3
 import subprocess
 import time
 from collections.abc import Mapping
@@ -40,6 +43,7 @@ from motorsweep.tracking.store import (
     VERSION_TAG,
     hostname,
     retry_locked,
+    sqlite_path,
 )
 
 log = logging.getLogger(__name__)
@@ -332,28 +336,87 @@ def _experiment_id(experiment: str) -> str:
     return MlflowClient().get_experiment(experiment).experiment_id  # raises naming it when unknown
 
 
+# A filter the SQLite path answers itself: tag equalities joined by "and" (what the report sends).
+_TAG_EQ = r"tags\.`([^`]+)`\s*=\s*'([^']*)'"
+_TAG_EQS = re.compile(rf"\s*{_TAG_EQ}(\s+and\s+{_TAG_EQ})*\s*", re.IGNORECASE)
+
+
+def _tag_equalities(filter_string: str) -> list[tuple[str, str]] | None:
+    """"tags.`a` = 'x' and tags.`b` = 'y'" -> [("a", "x"), ("b", "y")]; None for any other clause."""
+    if not filter_string:
+        return []
+    if not _TAG_EQS.fullmatch(filter_string):
+        return None
+    return re.findall(_TAG_EQ, filter_string)
+
+
+def _sqlite_runs(db: Path, experiment_id: str, equalities: list[tuple[str, str]]) -> list[dict[str, Any]]:
+    """The active runs of one experiment in MLflow's SQLite schema, in four queries (runs, tags, params,
+    latest metrics), the same rows `search_runs` gives but without building an ORM object per value
+    (search_runs spends ~4 s on 1,000 runs with 60 params each). Newest first, ties by run id."""
+    where = "r.experiment_id = ? AND r.lifecycle_stage = 'active'"
+    args: list[Any] = [int(experiment_id)]
+    for key, value in equalities:
+        where += " AND r.run_uuid IN (SELECT run_uuid FROM tags WHERE key = ? AND value = ?)"
+        args += [key, value]
+    with contextlib.closing(sqlite3.connect(f"{db.as_uri()}?mode=ro", uri=True, timeout=30)) as con:
+        runs = con.execute(
+            f"SELECT r.run_uuid, r.name, r.status, r.start_time, r.end_time FROM runs r WHERE {where} "
+            "ORDER BY r.start_time IS NULL, r.start_time DESC, r.run_uuid", args).fetchall()
+        rows = {rid: {"run_id": rid, "run_name": name, "status": status, "start_time": start,
+                      "end_time": end, "tags": {}, "params": {}, "metrics": {}}
+                for rid, name, status, start, end in runs}
+        for table, field in (("tags", "tags"), ("params", "params")):
+            for rid, key, value in con.execute(
+                    f"SELECT t.run_uuid, t.key, t.value FROM {table} t JOIN runs r ON r.run_uuid = t.run_uuid "
+                    f"WHERE {where}", args):
+                rows[rid][field][key] = value
+        for rid, key, value, is_nan in con.execute(
+                "SELECT m.run_uuid, m.key, m.value, m.is_nan FROM latest_metrics m "
+                f"JOIN runs r ON r.run_uuid = m.run_uuid WHERE {where}", args):
+            rows[rid]["metrics"][key] = float("nan") if is_nan else float(value)
+    for row in rows.values():  # as MLflow does: a run without a name takes its runName tag
+        if not row["run_name"]:
+            row["run_name"] = row["tags"].get("mlflow.runName", row["run_name"])
+    return list(rows.values())
+
+
+def _search_rows(experiment_id: str, filter_string: str) -> list[dict[str, Any]]:
+    return [{
+        "run_id": run.info.run_id, "run_name": run.info.run_name, "status": run.info.status,
+        "start_time": run.info.start_time, "end_time": run.info.end_time, "tags": dict(run.data.tags),
+        "params": dict(run.data.params), "metrics": dict(run.data.metrics),
+    } for run in _search(MlflowClient(), [experiment_id], filter_string)]
+
+
 def runs_frame(experiment: str, parent_run_id: str | None = None, filter_string: str | None = None,
-               include_parents: bool = False) -> list[dict[str, Any]]:
+               include_parents: bool = False, direct: bool = True) -> list[dict[str, Any]]:
     """Runs of an experiment (name or id) as plain dicts, newest first:
     `{run_id, run_name, status, start_time, end_time (ms), parent_run_id, tags, params, metrics}`.
 
     `parent_run_id`: only that sweep's children. `filter_string`: MLflow search syntax, e.g.
     "tags.`motorsweep.model` = 'lstm'". Sweep parent runs are left out unless `include_parents`.
+    `direct`: on a SQLite store, with no filter or only tag equalities, read MLflow's tables in a few SQL
+    queries (the same rows, ~20x faster); otherwise (and always with direct=False) through search_runs.
     `pandas.json_normalize(rows)` gives a flat table."""
     clauses = [f"tags.`{PARENT_TAG}` = '{parent_run_id}'"] if parent_run_id else []
     if filter_string:
         clauses.append(filter_string)
+    experiment_id = _experiment_id(experiment)
+    db = sqlite_path(mlflow.get_tracking_uri()) if direct else None
+    equalities = _tag_equalities(" and ".join(clauses)) if db is not None else None
+    if equalities is not None:
+        found = _sqlite_runs(db, experiment_id, equalities)
+    else:
+        found = _search_rows(experiment_id, " and ".join(clauses))
     rows = []
-    for run in _search(MlflowClient(), [_experiment_id(experiment)], " and ".join(clauses)):
-        tags = run.data.tags
+    for row in found:
+        tags = row["tags"]
         if tags.get(KIND_TAG) == "parent" and not include_parents:
             continue
-        rows.append({
-            "run_id": run.info.run_id, "run_name": run.info.run_name, "status": run.info.status,
-            "start_time": run.info.start_time, "end_time": run.info.end_time,
-            "parent_run_id": tags.get(PARENT_TAG), "tags": dict(tags), "params": dict(run.data.params),
-            "metrics": dict(run.data.metrics),
-        })
+        rows.append({k: row[k] for k in ("run_id", "run_name", "status", "start_time", "end_time")}
+                    | {"parent_run_id": tags.get(PARENT_TAG), "tags": tags, "params": row["params"],
+                       "metrics": row["metrics"]})
     return rows
 
 
