@@ -366,11 +366,11 @@ def _sqlite_runs(db: Path, experiment_id: str, equalities: list[tuple[str, str]]
         rows = {rid: {"run_id": rid, "run_name": name, "status": status, "start_time": start,
                       "end_time": end, "tags": {}, "params": {}, "metrics": {}}
                 for rid, name, status, start, end in runs}
-        for table, field in (("tags", "tags"), ("params", "params")):
+        for table in ("tags", "params"):
             for rid, key, value in con.execute(
-                    f"SELECT t.run_uuid, t.key, t.value FROM {table} t JOIN runs r ON r.run_uuid = t.run_uuid "
-                    f"WHERE {where}", args):
-                rows[rid][field][key] = value
+                    f"SELECT t.run_uuid, t.key, t.value FROM {table} t "
+                    f"JOIN runs r ON r.run_uuid = t.run_uuid WHERE {where}", args):
+                rows[rid][table][key] = value
         for rid, key, value, is_nan in con.execute(
                 "SELECT m.run_uuid, m.key, m.value, m.is_nan FROM latest_metrics m "
                 f"JOIN runs r ON r.run_uuid = m.run_uuid WHERE {where}", args):
