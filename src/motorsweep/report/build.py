@@ -183,7 +183,7 @@ def build_report(
         files += tabs.write_table(table, out_dir)
     seconds["tables"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    figures = figs.all_figures(tables, out_dir)
+    figures = figs.all_figures(tables, out_dir, {r.run_id: r.artifact_uri for r in recs})
     for f in figures:
         files += f.files
     seconds["figures"] = time.perf_counter() - t0

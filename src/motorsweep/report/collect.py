@@ -1,8 +1,9 @@
 """Runs of an MLflow store -> plain records the tables and figures are built from.
 
-Everything is read through `motorsweep.tracking` (the one module that talks to MLflow), in a handful of
-`search_runs` pages; no artifact is touched here. A record keeps the run's tags in typed fields (window and
-seed as ints) and its final metrics as logged, so a table cell can be traced back to one MLflow value.
+Everything is read through `motorsweep.tracking` (the one module that talks to MLflow) with `runs_frame`: a
+few SQL queries on a SQLite store, `search_runs` pages on any other; no artifact is touched here. A record
+keeps the run's tags in typed fields (window and seed as ints) and its final metrics as logged, so a table
+cell can be traced back to one MLflow value.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ class RunRecord:
     parent_run_id: str
     failure: str
     metrics: dict[str, float] = field(default_factory=dict, hash=False, compare=False)
+    artifact_uri: str = field(default="", compare=False)  # the run's artifact root, for the figures
 
     @property
     def finished(self) -> bool:
@@ -99,6 +101,7 @@ def to_record(row: dict[str, Any]) -> RunRecord:
         parent_run_id=row.get("parent_run_id") or "",
         failure=tag("failure"),
         metrics=dict(row["metrics"]),
+        artifact_uri=row.get("artifact_uri") or "",
     )
 
 
@@ -145,9 +148,10 @@ def load_runs(
     source = ", ".join(parts)
 
     db = sqlite_path(uri)
-    if db is not None and not Path(db).exists():
+    if db is None:
+        tracking.configure(uri)  # a server must answer; an existing SQLite file is read as it is
+    elif not Path(db).exists():
         return Selection(uri, experiment, source, [], [], problem=f"no MLflow store at {db}")
-    tracking.configure(uri)
 
     clauses = [filter_string] if filter_string else []
     queries = [[*clauses, f"tags.`{TAG}sweep` = '{_quote(s)}'"] for s in sweeps] or [clauses]
@@ -155,12 +159,19 @@ def load_runs(
     try:
         for q in queries:
             for row in tracking.runs_frame(
-                experiment, parent_run_id=parent, filter_string=" and ".join(q) or None, include_parents=True
+                experiment,
+                parent_run_id=parent,
+                filter_string=" and ".join(q) or None,
+                include_parents=True,
+                tracking_uri=uri,
             ):
                 rows.setdefault(row["run_id"], row)
         if parent:  # the parent itself is no child of itself: fetch it for the index
             for row in tracking.runs_frame(
-                experiment, filter_string=f"attributes.run_id = '{_quote(parent)}'", include_parents=True
+                experiment,
+                filter_string=f"attributes.run_id = '{_quote(parent)}'",
+                include_parents=True,
+                tracking_uri=uri,
             ):
                 rows.setdefault(row["run_id"], row)
     except Exception as exc:  # an unknown experiment: MLflow's wording varies ("Invalid experiment ID", ...)

@@ -23,6 +23,7 @@ from motorsweep.report.collect import RunRecord
 from motorsweep.report.tables import DIAG, FINETUNE_HINT, Table
 from motorsweep.signals import SAMPLE_RATE_HZ, TARGETS, UNITS
 
+_ARTIFACT_URIS: dict[str, str] = {}  # run id -> artifact root, for the duration of all_figures
 SC_SMAPE = "eval/sc_smape_test.npz"
 PREDICTION = "eval/prediction_test.npz"
 
@@ -56,11 +57,12 @@ def _save(fig: Figure, out_dir: Path, key: str, dpi: int = 130) -> list[Path]:
 
 
 def _artifact(run_id: str, path: str, tmp: Path) -> dict[str, np.ndarray] | None:
-    """The arrays of a run's .npz artifact, or None when the run has none."""
+    """The arrays of a run's .npz artifact, or None when the run has none. The run's artifact root comes
+    from `_ARTIFACT_URIS` when `all_figures` was given it (no look-up of the run in the store)."""
     from motorsweep import tracking
 
     try:
-        local = tracking.download(run_id, path, tmp / run_id)
+        local = tracking.download(run_id, path, tmp / run_id, _ARTIFACT_URIS.get(run_id))
     except Exception:  # no such artifact (an old run, a run without that split): the figure says so
         return None
     with np.load(local, allow_pickle=False) as z:
@@ -184,8 +186,13 @@ def metric_vs_window(table2: Table, out_dir: Path) -> FigureResult:
     return res
 
 
-def all_figures(tables: dict[str, Table], out_dir: Path) -> list[FigureResult]:
-    """The four figures from the built tables (artifacts fetched into a temporary folder)."""
+def all_figures(
+    tables: dict[str, Table], out_dir: Path, artifact_uris: dict[str, str] | None = None
+) -> list[FigureResult]:
+    """The four figures from the built tables (artifacts fetched into a temporary folder). artifact_uris:
+    run id -> the run's artifact root (RunRecord.artifact_uri), where known."""
+    _ARTIFACT_URIS.clear()
+    _ARTIFACT_URIS.update({k: v for k, v in (artifact_uris or {}).items() if v})
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
         return [

@@ -124,12 +124,18 @@ def failure_summary(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {lines[0]}" if lines else type(exc).__name__
 
 
-def download(run_id: str, path: str, dst_path: str | Path | None = None) -> Path:
-    """Fetch artifact `path` (a file or folder) of a run; returns its local path."""
+def download(run_id: str, path: str, dst_path: str | Path | None = None, artifact_uri: str | None = None
+             ) -> Path:
+    """Fetch artifact `path` (a file or folder) of a run; returns its local path. `artifact_uri`: the
+    run's artifact root when known (a `runs_frame` row has it), which spares a look-up in the store."""
     if dst_path is not None:
         Path(dst_path).mkdir(parents=True, exist_ok=True)
-    local = mlflow.artifacts.download_artifacts(run_id=run_id, artifact_path=path,
-                                                dst_path=str(dst_path) if dst_path else None)
+    dst = str(dst_path) if dst_path else None
+    if artifact_uri:
+        local = mlflow.artifacts.download_artifacts(artifact_uri=f"{artifact_uri.rstrip('/')}/{path}",
+                                                    dst_path=dst)
+    else:
+        local = mlflow.artifacts.download_artifacts(run_id=run_id, artifact_path=path, dst_path=dst)
     return Path(local)
 
 
@@ -329,16 +335,17 @@ def previous_runs(experiment_id: str, config_hash: str, stale_after_s: float | N
 # -- read path for reports
 
 
-def _experiment_id(experiment: str) -> str:
-    exp = MlflowClient().get_experiment_by_name(experiment)
+def _experiment_id(experiment: str, client: MlflowClient) -> str:
+    exp = client.get_experiment_by_name(experiment)
     if exp is not None:
         return exp.experiment_id
-    return MlflowClient().get_experiment(experiment).experiment_id  # raises naming it when unknown
+    return client.get_experiment(experiment).experiment_id  # raises naming it when unknown
 
 
 # A filter the SQLite path answers itself: tag equalities joined by "and" (what the report sends).
 _TAG_EQ = r"tags\.`([^`]+)`\s*=\s*'([^']*)'"
 _TAG_EQS = re.compile(rf"\s*{_TAG_EQ}(\s+and\s+{_TAG_EQ})*\s*", re.IGNORECASE)
+_RUN_FIELDS = ("run_id", "run_name", "status", "start_time", "end_time", "artifact_uri")
 
 
 def _tag_equalities(filter_string: str) -> list[tuple[str, str]] | None:
@@ -350,73 +357,87 @@ def _tag_equalities(filter_string: str) -> list[tuple[str, str]] | None:
     return re.findall(_TAG_EQ, filter_string)
 
 
-def _sqlite_runs(db: Path, experiment_id: str, equalities: list[tuple[str, str]]) -> list[dict[str, Any]]:
-    """The active runs of one experiment in MLflow's SQLite schema, in four queries (runs, tags, params,
-    latest metrics), the same rows `search_runs` gives but without building an ORM object per value
-    (search_runs spends ~4 s on 1,000 runs with 60 params each). Newest first, ties by run id."""
-    where = "r.experiment_id = ? AND r.lifecycle_stage = 'active'"
-    args: list[Any] = [int(experiment_id)]
-    for key, value in equalities:
-        where += " AND r.run_uuid IN (SELECT run_uuid FROM tags WHERE key = ? AND value = ?)"
-        args += [key, value]
-    with contextlib.closing(sqlite3.connect(f"{db.as_uri()}?mode=ro", uri=True, timeout=30)) as con:
-        runs = con.execute(
-            f"SELECT r.run_uuid, r.name, r.status, r.start_time, r.end_time FROM runs r WHERE {where} "
-            "ORDER BY r.start_time IS NULL, r.start_time DESC, r.run_uuid", args).fetchall()
-        rows = {rid: {"run_id": rid, "run_name": name, "status": status, "start_time": start,
-                      "end_time": end, "tags": {}, "params": {}, "metrics": {}}
-                for rid, name, status, start, end in runs}
-        for table in ("tags", "params"):
-            for rid, key, value in con.execute(
-                    f"SELECT t.run_uuid, t.key, t.value FROM {table} t "
-                    f"JOIN runs r ON r.run_uuid = t.run_uuid WHERE {where}", args):
-                rows[rid][table][key] = value
-        for rid, key, value, is_nan in con.execute(
-                "SELECT m.run_uuid, m.key, m.value, m.is_nan FROM latest_metrics m "
-                f"JOIN runs r ON r.run_uuid = m.run_uuid WHERE {where}", args):
-            rows[rid]["metrics"][key] = float("nan") if is_nan else float(value)
+def _sqlite_runs(db: Path, experiment: str, equalities: list[tuple[str, str]]) -> list[dict[str, Any]] | None:
+    """The active runs of one experiment (name or id) in MLflow's SQLite schema, in a few queries (runs,
+    tags, params, latest metrics): the rows `search_runs` gives, newest first, ties by run id, without
+    importing MLflow's SQLAlchemy store (~1.4 s) or building an ORM object per value (~2.5 s on 1,000 runs
+    of 60 params). None when the file does not look like the schema read here (the caller asks MLflow)."""
+    try:
+        with contextlib.closing(sqlite3.connect(f"{db.as_uri()}?mode=rw", uri=True, timeout=30)) as con:
+            ids = con.execute("SELECT experiment_id FROM experiments WHERE name = ?",
+                              (experiment,)).fetchall()
+            if not ids and experiment.isdigit():
+                ids = con.execute("SELECT experiment_id FROM experiments WHERE experiment_id = ?",
+                                  (int(experiment),)).fetchall()
+            if len(ids) != 1:
+                return None  # unknown (MLflow says so in its words), or one name in several workspaces
+            where = "r.experiment_id = ? AND r.lifecycle_stage = 'active'"
+            args: list[Any] = [ids[0][0]]
+            for key, value in equalities:
+                where += " AND r.run_uuid IN (SELECT run_uuid FROM tags WHERE key = ? AND value = ?)"
+                args += [key, value]
+            runs = con.execute(
+                "SELECT r.run_uuid, r.name, r.status, r.start_time, r.end_time, r.artifact_uri FROM runs r "
+                f"WHERE {where} ORDER BY r.start_time IS NULL, r.start_time DESC, r.run_uuid", args)
+            rows = {run[0]: {**dict(zip(_RUN_FIELDS, run, strict=True)), "tags": {}, "params": {},
+                             "metrics": {}} for run in runs}
+            for table in ("tags", "params"):
+                for rid, key, value in con.execute(
+                        f"SELECT t.run_uuid, t.key, t.value FROM {table} t "
+                        f"JOIN runs r ON r.run_uuid = t.run_uuid WHERE {where}", args):
+                    rows[rid][table][key] = value
+            for rid, key, value, is_nan in con.execute(
+                    "SELECT m.run_uuid, m.key, m.value, m.is_nan FROM latest_metrics m "
+                    f"JOIN runs r ON r.run_uuid = m.run_uuid WHERE {where}", args):
+                rows[rid]["metrics"][key] = float("nan") if is_nan else float(value)
+    except sqlite3.Error as exc:  # no such table or column: an empty or older file
+        log.debug("direct read of %s failed (%s); using search_runs", db, exc)
+        return None
     for row in rows.values():  # as MLflow does: a run without a name takes its runName tag
         if not row["run_name"]:
             row["run_name"] = row["tags"].get("mlflow.runName", row["run_name"])
     return list(rows.values())
 
 
-def _search_rows(experiment_id: str, filter_string: str) -> list[dict[str, Any]]:
+def _search_rows(uri: str, experiment: str, filter_string: str) -> list[dict[str, Any]]:
+    client = MlflowClient(uri)
     return [{
         "run_id": run.info.run_id, "run_name": run.info.run_name, "status": run.info.status,
-        "start_time": run.info.start_time, "end_time": run.info.end_time, "tags": dict(run.data.tags),
-        "params": dict(run.data.params), "metrics": dict(run.data.metrics),
-    } for run in _search(MlflowClient(), [experiment_id], filter_string)]
+        "start_time": run.info.start_time, "end_time": run.info.end_time,
+        "artifact_uri": run.info.artifact_uri, "tags": dict(run.data.tags), "params": dict(run.data.params),
+        "metrics": dict(run.data.metrics),
+    } for run in _search(client, [_experiment_id(experiment, client)], filter_string)]
 
 
 def runs_frame(experiment: str, parent_run_id: str | None = None, filter_string: str | None = None,
-               include_parents: bool = False, direct: bool = True) -> list[dict[str, Any]]:
-    """Runs of an experiment (name or id) as plain dicts, newest first:
-    `{run_id, run_name, status, start_time, end_time (ms), parent_run_id, tags, params, metrics}`.
+               include_parents: bool = False, tracking_uri: str | None = None, direct: bool = True
+               ) -> list[dict[str, Any]]:
+    """Runs of an experiment (name or id) as plain dicts, newest first: `{run_id, run_name, status,
+    start_time, end_time (ms), artifact_uri, parent_run_id, tags, params, metrics}`.
 
     `parent_run_id`: only that sweep's children. `filter_string`: MLflow search syntax, e.g.
     "tags.`motorsweep.model` = 'lstm'". Sweep parent runs are left out unless `include_parents`.
-    `direct`: on a SQLite store, with no filter or only tag equalities, read MLflow's tables in a few SQL
-    queries (the same rows, ~20x faster); otherwise (and always with direct=False) through search_runs.
+    `tracking_uri`: the store to read (default: MLflow's current one). `direct`: on a SQLite store, with no
+    filter or only tag equalities, read MLflow's tables with a few SQL queries (the same rows, without
+    MLflow's ORM: ~0.2 s instead of ~4 s for 1,000 runs); else, and with direct=False, `search_runs`.
     `pandas.json_normalize(rows)` gives a flat table."""
+    uri = tracking_uri or mlflow.get_tracking_uri()
     clauses = [f"tags.`{PARENT_TAG}` = '{parent_run_id}'"] if parent_run_id else []
     if filter_string:
         clauses.append(filter_string)
-    experiment_id = _experiment_id(experiment)
-    db = sqlite_path(mlflow.get_tracking_uri()) if direct else None
-    equalities = _tag_equalities(" and ".join(clauses)) if db is not None else None
-    if equalities is not None:
-        found = _sqlite_runs(db, experiment_id, equalities)
-    else:
-        found = _search_rows(experiment_id, " and ".join(clauses))
+    where = " and ".join(clauses)
+    db = sqlite_path(uri) if direct else None
+    equalities = _tag_equalities(where) if db is not None and db.exists() else None
+    found = _sqlite_runs(db, str(experiment), equalities) if equalities is not None else None
+    if found is None:
+        found = _search_rows(uri, str(experiment), where)
     rows = []
     for row in found:
         tags = row["tags"]
         if tags.get(KIND_TAG) == "parent" and not include_parents:
             continue
-        rows.append({k: row[k] for k in ("run_id", "run_name", "status", "start_time", "end_time")}
-                    | {"parent_run_id": tags.get(PARENT_TAG), "tags": tags, "params": row["params"],
-                       "metrics": row["metrics"]})
+        rows.append({**{k: row[k] for k in _RUN_FIELDS}, "parent_run_id": tags.get(PARENT_TAG), "tags": tags,
+                     "params": row["params"], "metrics": row["metrics"]})
     return rows
 
 
