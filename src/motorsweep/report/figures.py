@@ -23,7 +23,6 @@ from motorsweep.report.collect import RunRecord
 from motorsweep.report.tables import DIAG, FINETUNE_HINT, Table
 from motorsweep.signals import SAMPLE_RATE_HZ, TARGETS, UNITS
 
-_ARTIFACT_URIS: dict[str, str] = {}  # run id -> artifact root, for the duration of all_figures
 SC_SMAPE = "eval/sc_smape_test.npz"
 PREDICTION = "eval/prediction_test.npz"
 
@@ -56,13 +55,13 @@ def _save(fig: Figure, out_dir: Path, key: str, dpi: int = 130) -> list[Path]:
     return files
 
 
-def _artifact(run_id: str, path: str, tmp: Path) -> dict[str, np.ndarray] | None:
-    """The arrays of a run's .npz artifact, or None when the run has none. The run's artifact root comes
-    from `_ARTIFACT_URIS` when `all_figures` was given it (no look-up of the run in the store)."""
+def _artifact(run_id: str, path: str, tmp: Path, roots: dict[str, str]) -> dict[str, np.ndarray] | None:
+    """The arrays of a run's .npz artifact, or None when the run has none. `roots`: run id -> the run's
+    artifact root where known (spares a look-up of the run in the store)."""
     from motorsweep import tracking
 
     try:
-        local = tracking.download(run_id, path, tmp / run_id, _ARTIFACT_URIS.get(run_id))
+        local = tracking.download(run_id, path, tmp / run_id, roots.get(run_id) or None)
     except Exception:  # no such artifact (an old run, a run without that split): the figure says so
         return None
     with np.load(local, allow_pickle=False) as z:
@@ -87,7 +86,7 @@ def sc_smape(
     pairs: dict[str, list[tuple[str, Any, Any]]] = {}
     for (group, target), runs in used.items():
         for run in _first_seed(runs):
-            arrays = _artifact(run.run_id, SC_SMAPE, tmp)
+            arrays = _artifact(run.run_id, SC_SMAPE, tmp, {run.run_id: run.artifact_uri})
             if arrays is not None and f"{target}/sc" in arrays:
                 pairs.setdefault(target, []).append(
                     (group, arrays[f"{target}/sc"], arrays[f"{target}/smape"])
@@ -105,9 +104,12 @@ def sc_smape(
     return res
 
 
-def prediction(table2: Table, out_dir: Path, tmp: Path, model: str = DIAG) -> FigureResult:
+def prediction(
+    table2: Table, out_dir: Path, tmp: Path, model: str = DIAG, roots: dict[str, str] | None = None
+) -> FigureResult:
     """Predicted vs true signals over the first test experiment (the paper's Figure 5): per target, the
-    run of `model`'s Table 2 window and seed with the lowest validation criterion."""
+    run of `model`'s Table 2 window and seed with the lowest validation criterion. roots: run id -> the
+    run's artifact root, where known."""
     res = FigureResult("fig_prediction", f"Predicted vs true signals, {label(model)}", "")
     best = table2.extra.get("best", {}).get(model)
     if not best:
@@ -121,7 +123,7 @@ def prediction(table2: Table, out_dir: Path, tmp: Path, model: str = DIAG) -> Fi
     panels = []
     for target in TARGETS:
         run_id = seed["by_target"][target]
-        arrays = _artifact(run_id, PREDICTION, tmp)
+        arrays = _artifact(run_id, PREDICTION, tmp, roots or {})
         names = [str(n) for n in arrays["targets"]] if arrays is not None else []
         if target not in names:
             res.notes.append(f"{target}: run {run_id} has no {PREDICTION} for it.")
@@ -191,8 +193,6 @@ def all_figures(
 ) -> list[FigureResult]:
     """The four figures from the built tables (artifacts fetched into a temporary folder). artifact_uris:
     run id -> the run's artifact root (RunRecord.artifact_uri), where known."""
-    _ARTIFACT_URIS.clear()
-    _ARTIFACT_URIS.update({k: v for k, v in (artifact_uris or {}).items() if v})
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
         return [
@@ -212,6 +212,6 @@ def all_figures(
                 tmp,
                 FINETUNE_HINT,
             ),
-            prediction(tables["table2"], out_dir, tmp),
+            prediction(tables["table2"], out_dir, tmp, roots=artifact_uris),
             metric_vs_window(tables["table2"], out_dir),
         ]
