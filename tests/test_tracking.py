@@ -14,6 +14,7 @@ import time
 import urllib.request
 from pathlib import Path
 
+import mlflow
 import pytest
 from mlflow import MlflowClient
 from omegaconf import OmegaConf
@@ -201,6 +202,9 @@ def test_runs_frame_sqlite_read_equals_search_runs(exp_id):
     assert len(same(filter_string="tags.`motorsweep.window` = '5' and tags.`motorsweep.sweep` = 's'")) == 1
     assert len(same(filter_string="tags.`motorsweep.window` != '5'")) == 2  # not a tag equality: search_runs
     assert same(parent_run_id=parent.run_id)[0]["params"] == {"model.name": "lstm", "window": "20"}
+    name = MlflowClient().get_experiment(exp_id).name
+    by_name = tracking.runs_frame(name, tracking_uri=mlflow.get_tracking_uri())
+    assert repr(by_name) == repr(same())  # by name, and with the store named rather than current
 
 
 # -- resume
