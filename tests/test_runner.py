@@ -148,6 +148,11 @@ def test_killed_sweep_restarts_and_finishes_each_config_once(home, store, tmp_pa
         "trainer.patience=100",
     ]
     env = dict(os.environ, MOTORSWEEP_HOME=str(home))
+    # Create the store's tables first: this test's own polling client would otherwise race the sweep's
+    # callback in MLflow's schema migration on the fresh file (the callback serialises only motorsweep).
+    from motorsweep import tracking
+
+    tracking.configure(store)
     log = tmp_path / "first_attempt.log"
     with open(log, "w") as out:
         proc = subprocess.Popen(
@@ -173,7 +178,8 @@ def test_killed_sweep_restarts_and_finishes_each_config_once(home, store, tmp_pa
         else:
             pytest.fail(f"no run was seen running in time:\n{log.read_text()[-4000:]}")
     finally:
-        os.killpg(proc.pid, signal.SIGKILL)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
     run_cli(args, home)
     by_name = statuses(child_runs(store))
