@@ -7,6 +7,8 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from motorsweep.models.feedforward import mlp
+
 
 def conv_lengths(window: int, kernels: Sequence[int], strides: Sequence[int]) -> list[int]:
     """Sequence length after each unpadded Conv1d: [W, L_1, ..., L_n] (a value < 1 means too short)."""
@@ -60,15 +62,8 @@ class ConvNet(nn.Module):
             )
         self.window, self.in_channels, self.out_channels = window, in_channels, out_channels
         self.convs = conv_stack(in_channels, channels, kernels, strides)
-        layers: list[nn.Module] = [nn.Flatten()]
         width = channels[-1] * conv_lengths(window, kernels, strides)[-1]
-        for size in head:
-            layers += [nn.Linear(width, size), nn.ReLU()]
-            if dropout > 0:
-                layers.append(nn.Dropout(dropout))
-            width = size
-        layers.append(nn.Linear(width, out_channels))
-        self.head = nn.Sequential(*layers)
+        self.head = nn.Sequential(nn.Flatten(), *mlp(width, head, out_channels, dropout))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: (B, C_in, W) -> (B, C_out)."""

@@ -8,6 +8,27 @@ import torch
 from torch import nn
 
 
+def mlp(
+    width: int,
+    hidden: Sequence[int],
+    out_features: int,
+    dropout: float = 0.0,
+    dropout_after: Sequence[int] | None = None,
+) -> list[nn.Module]:
+    """Linear+ReLU per hidden size, then a linear layer to `out_features` (the FFNNs and the CNN heads).
+
+    `dropout_after`: the (0-based) hidden layers followed by Dropout(`dropout`); None = after every one.
+    """
+    layers: list[nn.Module] = []
+    for i, size in enumerate(hidden):
+        layers += [nn.Linear(width, size), nn.ReLU()]
+        if dropout > 0 and (dropout_after is None or i in dropout_after):
+            layers.append(nn.Dropout(dropout))
+        width = size
+    layers.append(nn.Linear(width, out_features))
+    return layers
+
+
 class FeedForward(nn.Module):
     """Flatten (channel-major) -> Linear+ReLU per hidden size -> Linear to the outputs.
 
@@ -29,15 +50,7 @@ class FeedForward(nn.Module):
     ):
         super().__init__()
         self.window, self.in_channels, self.out_channels = window, in_channels, out_channels
-        layers: list[nn.Module] = []
-        width = in_channels * window
-        for i, size in enumerate(hidden):
-            layers += [nn.Linear(width, size), nn.ReLU()]
-            if i in dropout_after and dropout > 0:
-                layers.append(nn.Dropout(dropout))
-            width = size
-        layers.append(nn.Linear(width, out_channels))
-        self.net = nn.Sequential(*layers)
+        self.net = nn.Sequential(*mlp(in_channels * window, hidden, out_channels, dropout, dropout_after))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: (B, C_in, W) -> (B, C_out)."""
