@@ -122,15 +122,78 @@ def resolved(cfg: DictConfig) -> dict:
     return out
 
 
-def config_hash(cfg: dict) -> str:
-    """sha256 (16 hex) of everything that shapes a run's result."""
+def _shaped(cfg: dict, drop: tuple[str, ...]) -> dict:
+    """A JSON-clean deep copy of `cfg` without the dotted keys in `drop`."""
     shaped = json.loads(json.dumps(cfg, sort_keys=True, default=str))
-    for dotted in _UNSHAPING:
+    for dotted in drop:
         node = shaped
         *parents, leaf = dotted.split(".")
         for p in parents:
             node = node.get(p, {}) if isinstance(node, dict) else {}
         if isinstance(node, dict):
             node.pop(leaf, None)
-    blob = json.dumps(shaped, sort_keys=True, separators=(",", ":"))
+    return shaped
+
+
+def _digest(obj: Any) -> str:
+    blob = json.dumps(obj, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def config_hash(cfg: dict, resolved: dict[str, Any] | None = None) -> str:
+    """sha256 (16 hex) of everything that shapes a run's result: the run's identity.
+
+    cfg: the run configuration (`resolved(...)`). resolved: what is only known at run time and changes
+    the numbers, e.g. {"init_from": <the source run id>, "device": "cuda", "precision": "bf16",
+    "dataset_digest": ...}. An "init_from" entry replaces the configured reference (`dataset:cpu`), so
+    retraining the source model makes a new identity; every other entry is one more field of the hash
+    (None entries are left out, so adding a field later keeps the identities that do not set it).
+    """
+    shaped = _shaped(cfg, _UNSHAPING)
+    extra = {k: v for k, v in (resolved or {}).items() if v is not None}
+    if "init_from" in extra:
+        shaped["init_from"] = extra.pop("init_from")
+    if extra:
+        shaped["resolved"] = extra
+    return _digest(shaped)
+
+
+# What a table holds constant across its cells (the report's comparability rule): everything that
+# shapes a run except what a table varies or keys its cells by.
+_TABLE_AXES = ("model", "window", "target", "seed", "init_from", "loss", "mode", "dataset")
+# Settings that change how a split is scored but not the weights; eval.splits only says which are.
+SCORING_KEYS = ("margin", "step", "max_experiments")
+
+
+def run_settings(cfg: dict, precision: str) -> dict[str, Any]:
+    """The settings a table holds equal between the runs it compares, as a flat {dotted key: value}.
+
+    "eval.margin", "eval.step", "eval.max_experiments": how the splits were scored; "trainer.*" (less
+    the keys that do not shape numbers): how the weights were trained; "precision": e.g. "cpu/fp32",
+    "cuda/bf16". Every other shaping key that is not a table axis (model, window, target, seed,
+    init_from, loss, mode, dataset) is kept too under its dotted name (e.g. "debug.nan_at_step"). An
+    evaluation run (mode=evaluate) trains nothing: no trainer keys. The report names the differing
+    keys in its notes, so they stay readable rather than hashed.
+    """
+    shaped = _shaped(cfg, _UNSHAPING + _TABLE_AXES)
+    flat: dict[str, Any] = {}
+
+    def walk(node: Any, key: str) -> None:
+        if isinstance(node, dict) and node:
+            for k in sorted(node):
+                walk(node[k], f"{key}.{k}" if key else k)
+        else:
+            flat[key] = node
+
+    walk(shaped, "")
+    for k in [k for k in flat if k.startswith("eval.") and k.split(".", 1)[1] not in SCORING_KEYS]:
+        del flat[k]  # the SC window, figure span, splits list: not the table's numbers
+    if cfg.get("mode") == "evaluate":  # scores given weights: the trainer preset shapes nothing
+        flat = {k: v for k, v in flat.items() if not k.startswith("trainer.")}
+    flat["precision"] = precision
+    return flat
+
+
+def settings_key(settings: dict[str, Any]) -> str:
+    """A short digest of `run_settings(...)`: equal digests, comparable runs (a tag, for MLflow search)."""
+    return _digest(settings)

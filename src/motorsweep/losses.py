@@ -148,6 +148,50 @@ def tv_mse(
 
 
 # ---------------------------------------------------------------------------------------------------------
+# Whole-set values: sums that add up over batches
+# ---------------------------------------------------------------------------------------------------------
+
+LossSums = Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
+
+
+def mse_sums(pred: torch.Tensor, y_window: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(sum of per-(sample, channel) squared errors, their count)``: summed over batches and divided
+    once, the `mse` of the whole set."""
+    se = _per_sample_se(pred, _aligned_target(pred, y_window))
+    return se.sum(), torch.tensor(float(se.numel()), dtype=se.dtype, device=se.device)
+
+
+def tv_mse_sums(
+    pred: torch.Tensor, y_window: torch.Tensor, floor: float = 0.01, normalise: bool = True
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(sum of w * se, sum of w)`` with ``normalise``, else ``(sum of w * se, count)``: summed over
+    batches and divided once, the `tv_mse` of the whole set, ``sum w*se / sum w``.
+
+    A batch's `tv_mse` divides by that batch's mean weight, so the mean of batch values weights a calm
+    stretch of validation windows like a transient-rich one; these sums do not."""
+    se = _per_sample_se(pred, _aligned_target(pred, y_window))
+    with torch.no_grad():
+        weight = total_variation(y_window.detach().to(dtype=pred.dtype)).clamp_min(floor)
+    den = weight.sum() if normalise else torch.tensor(float(se.numel()), dtype=se.dtype, device=se.device)
+    return (weight * se).sum(), den
+
+
+def loss_sums(loss_fn: LossFn) -> LossSums | None:
+    """The sums form of a loss `make_loss` built (``fn(pred, y_window) -> (numerator, denominator)``);
+    None for any other callable (its whole-set value is then a sample-weighted mean of batch values)."""
+    func = getattr(loss_fn, "func", None)
+    for entry in LOSSES.values():
+        if func is entry.fn:
+            return functools.partial(entry.sums, **loss_fn.keywords)
+    return None
+
+
+def whole_set_value(numerator: float, denominator: float) -> float:
+    """numerator / denominator of `loss_sums` totals; 0 when every weight is 0 (as the batch formula)."""
+    return numerator / denominator if denominator > 0 else 0.0
+
+
+# ---------------------------------------------------------------------------------------------------------
 # Configs and the registry
 # ---------------------------------------------------------------------------------------------------------
 
@@ -172,11 +216,12 @@ class TVMSEConfig:
 class _LossEntry:
     config: type
     fn: Callable[..., torch.Tensor]
+    sums: Callable[..., tuple[torch.Tensor, torch.Tensor]]  # (numerator, denominator) of the whole set
 
 
 LOSSES: dict[str, _LossEntry] = {
-    "mse": _LossEntry(MSEConfig, mse),
-    "tv_mse": _LossEntry(TVMSEConfig, tv_mse),
+    "mse": _LossEntry(MSEConfig, mse, mse_sums),
+    "tv_mse": _LossEntry(TVMSEConfig, tv_mse, tv_mse_sums),
 }
 
 

@@ -37,12 +37,17 @@ from motorsweep.tracking.runs import (  # noqa: E402
 )
 from motorsweep.tracking.store import (  # noqa: E402
     CONFIG_HASH_TAG,
+    DEVICE_TAG,
     FAILURE_TAG,
     HEARTBEAT_TAG,
     HOST_TAG,
+    INIT_FROM_TAG,
     KIND_TAG,
     PARENT_TAG,
     PID_TAG,
+    PRECISION_TAG,
+    SETTINGS_HASH_TAG,
+    SETTINGS_TAG,
     SWEEP_TAG,
     configure,
     ensure_experiment,
@@ -51,8 +56,9 @@ from motorsweep.tracking.store import (  # noqa: E402
 from motorsweep.tracking.sweep import PARENT_ENV, PARENT_FILE, SweepCallback, parent_run_id  # noqa: E402
 
 __all__ = [
-    "CONFIG_HASH_TAG", "FAILURE_TAG", "HEARTBEAT_TAG", "HOST_TAG", "KIND_TAG", "PARENT_ENV", "PARENT_FILE",
-    "PARENT_TAG", "PID_TAG", "STALE_AFTER_S", "STALE_REASON", "SWEEP_TAG", "RunLogger", "SweepCallback",
+    "CONFIG_HASH_TAG", "DEVICE_TAG", "FAILURE_TAG", "HEARTBEAT_TAG", "HOST_TAG", "INIT_FROM_TAG", "KIND_TAG",
+    "PARENT_ENV", "PARENT_FILE", "PARENT_TAG", "PID_TAG", "PRECISION_TAG", "SETTINGS_HASH_TAG",
+    "SETTINGS_TAG", "STALE_AFTER_S", "STALE_REASON", "SWEEP_TAG", "RunLogger", "SweepCallback",
     "configure", "default_tags", "download", "ensure_experiment", "failure_summary", "flatten_config",
     "git_commit", "is_stale", "load_model", "mark_stale", "metric_history", "parent_run_id",
     "previous_runs", "retry_locked", "runs_frame",

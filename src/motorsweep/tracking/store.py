@@ -52,6 +52,11 @@ PID_TAG = TAG + "pid"
 HEARTBEAT_TAG = TAG + "heartbeat"  # unix seconds of the last log_metrics call
 VERSION_TAG = TAG + "version"
 GIT_TAG = TAG + "git_commit"
+INIT_FROM_TAG = TAG + "init_from"  # the resolved source run id of a fine-tune or evaluation run
+DEVICE_TAG = TAG + "device"  # resolved device type: cpu | cuda
+PRECISION_TAG = TAG + "precision"  # what training autocast to: fp32 | bf16 | fp16
+SETTINGS_TAG = TAG + "settings"  # JSON {dotted key: value}: what a table holds equal between its cells
+SETTINGS_HASH_TAG = TAG + "settings_hash"  # digest of the settings, for a search
 PARENT_TAG = "mlflow.parentRunId"  # MLflow's own nesting tag: the UI folds children under it
 
 T = TypeVar("T")

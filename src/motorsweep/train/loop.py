@@ -17,6 +17,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from motorsweep.config import TrainerConfig
+from motorsweep.losses import loss_sums, whole_set_value
 from motorsweep.progress import Progress
 
 
@@ -45,12 +46,24 @@ def pick_device(spec: str = "auto") -> torch.device:
     return dev
 
 
-def _autocast(device: torch.device, enabled: bool):
-    # bf16 autocast needs no gradient scaler; CPU runs stay in float32 so results are reproducible.
+def autocast_dtype(device: torch.device, enabled: bool) -> torch.dtype | None:
+    """The dtype training autocasts to on `device` (None: float32 throughout).
+
+    bf16 needs no gradient scaler; CPU runs stay in float32 so results are reproducible."""
     if enabled and device.type == "cuda":
-        dtype = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
-        return torch.autocast("cuda", dtype=dtype)
-    return nullcontext()
+        return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+    return None
+
+
+def precision_name(device: torch.device, enabled: bool) -> str:
+    """ "fp32", "bf16" or "fp16": what `autocast_dtype` resolves to, as a tag and a hash field."""
+    dtype = autocast_dtype(device, enabled)
+    return {None: "fp32", torch.bfloat16: "bf16", torch.float16: "fp16"}[dtype]
+
+
+def _autocast(device: torch.device, enabled: bool):
+    dtype = autocast_dtype(device, enabled)
+    return nullcontext() if dtype is None else torch.autocast(device.type, dtype=dtype)
 
 
 def batches(ds: Dataset, indices: torch.Tensor, batch_size: int, num_workers: int = 0):
@@ -94,16 +107,24 @@ def make_schedule(opt: torch.optim.Optimizer, cfg: TrainerConfig):
 
 @torch.no_grad()
 def mean_loss(model, loss_fn, loader, device, amp: bool) -> float:
-    """Sample-weighted mean of the loss over an iterable of (x, y) batches."""
+    """The loss of the whole set of (x, y) batches in `loader`.
+
+    A loss from `make_loss` adds its numerator and denominator over the batches and divides once (for
+    tv_mse: sum w*se / sum w), so the value does not depend on how the set is cut into batches. Any other
+    loss function: the sample-weighted mean of its batch values."""
     model.eval()
-    total, n = 0.0, 0
+    sums = loss_sums(loss_fn)
+    num, den = 0.0, 0.0
     for x, y in loader:
         x, y = x.to(device, non_blocking=True), y.to(device, non_blocking=True)
         with _autocast(device, amp):
-            loss = loss_fn(model(x).float(), y)
-        total += float(loss) * len(x)
-        n += len(x)
-    return total / max(n, 1)
+            pred = model(x).float()
+        if sums is None:
+            num, den = num + float(loss_fn(pred, y)) * len(x), den + len(x)
+        else:
+            n, d = sums(pred, y)
+            num, den = num + float(n), den + float(d)
+    return whole_set_value(num, den)
 
 
 def fit(
