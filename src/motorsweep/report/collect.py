@@ -8,6 +8,7 @@ cell can be traced back to one MLflow value.
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,6 +46,9 @@ class RunRecord:
     failure: str
     metrics: dict[str, float] = field(default_factory=dict, hash=False, compare=False)
     artifact_uri: str = field(default="", compare=False)  # the run's artifact root, for the figures
+    # What a table holds equal between the runs it compares (`config.run_settings`: eval.margin,
+    # trainer.lr, ..., precision "cpu/fp32"); {} for a run logged before runs recorded it.
+    settings: dict[str, Any] = field(default_factory=dict, hash=False, compare=False)
 
     @property
     def finished(self) -> bool:
@@ -102,7 +106,21 @@ def to_record(row: dict[str, Any]) -> RunRecord:
         failure=tag("failure"),
         metrics=dict(row["metrics"]),
         artifact_uri=row.get("artifact_uri") or "",
+        settings=_settings(tags),
     )
+
+
+def _settings(tags: dict[str, str]) -> dict[str, Any]:
+    """The run's settings tag as a dict; a precision/device tag alone still counts as "precision"."""
+    try:
+        settings = json.loads(tags.get(TAG + "settings") or "{}")
+    except json.JSONDecodeError:
+        settings = {}
+    if not isinstance(settings, dict):
+        settings = {}
+    if "precision" not in settings and tags.get(TAG + "precision"):
+        settings["precision"] = f"{tags.get(TAG + 'device') or '?'}/{tags[TAG + 'precision']}"
+    return settings
 
 
 def _parent_entry(row: dict[str, Any]) -> dict[str, Any]:

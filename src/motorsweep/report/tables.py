@@ -14,12 +14,21 @@ Selection rules (they are also written into each table's caption):
   Table 4  DiagBiRNN-Skip on the sensor test split: evaluation runs of simulation-trained weights
            (mode=evaluate) vs fine-tuned runs (init_from set), per target.
 Of several finished runs of one configuration (model, window, loss, target, seed) the newest counts.
+
+Comparability (every table, also written into its caption): cells are compared only when their runs
+were scored the same way and trained the same way: equal settings (the run's `motorsweep.settings`
+tag: the configuration less model, window, target, seed, init_from, loss, mode and dataset, i.e.
+eval.margin/step/max_experiments, every shaping trainer key, precision such as "cpu/fp32") and equal
+`{split}/n_steps` on the splits the table reads. Of several settings in scope the one most finished
+runs share counts (ties: the newest run's); the others are left out and counted in a note that names
+the setting that differs. CPU fp32 and GPU bf16 runs are never mixed.
 """
 
 from __future__ import annotations
 
 import csv
 import html
+import json
 import math
 from collections import Counter
 from collections.abc import Callable, Iterable
@@ -41,7 +50,7 @@ BENCHMARKS = [k for k, e in MODELS.items() if e.family != "encdec"]
 ENCDECS = [k for k, e in MODELS.items() if e.family == "encdec"]
 METRICS = ("mae", "smape", "r2")
 METRIC_NAMES = {"mae": "MAE", "smape": "SMAPE (%)", "r2": "R²"}
-FINETUNE_HINT = "run the `finetune` sweep (needs the sensor-domain dataset, issue 6)"
+FINETUNE_HINT = "run the `finetune` sweep (needs the sensor-domain dataset)"
 
 
 # ---- cells ------------------------------------------------------------------------------------------------
@@ -335,6 +344,78 @@ def latest(records: list[RunRecord], key: Callable[[RunRecord], Any]) -> tuple[l
     return list(seen.values()), sum(r.finished for r in records) - len(seen)
 
 
+COMPARABLE_RULE = (
+    "Cells compared only when scored and trained alike: equal eval settings (margin, step, "
+    "max_experiments), equal numbers of scored steps ({split}/n_steps), equal trainer settings and "
+    "precision (the run's motorsweep.settings tag: its configuration less model, window, target, seed, "
+    "init_from, loss, mode and dataset)."
+)
+
+
+def _settings_text(settings: dict[str, Any], keys: Iterable[str]) -> str:
+    return ", ".join(f"{k}={settings.get(k, 'unset')}" for k in keys)
+
+
+def comparable(
+    t: Table,
+    records: list[RunRecord],
+    splits: Iterable[str],
+    keys: Callable[[str], bool] = lambda key: True,
+    who: str = "",
+) -> list[RunRecord]:
+    """The runs of `records` a table may compare: the finished runs whose settings (those `keys` selects)
+    equal the reference settings, and whose `{split}/n_steps` equal the reference count on each of
+    `splits`; unfinished runs pass (status_notes counts them). The reference is what most finished runs
+    share (ties: the newest run's). Runs left out are counted in a note on `t` that names the differing
+    setting ("eval.margin=50 where this table has eval.margin=100"); `who` prefixes it."""
+    finished = sorted((r for r in records if r.finished), key=lambda r: -r.start_time)
+    if not finished:
+        return records
+
+    def picked(r: RunRecord) -> dict[str, Any]:
+        return {k: v for k, v in r.settings.items() if keys(k)}
+
+    def key_of(r: RunRecord) -> str:
+        return json.dumps(picked(r), sort_keys=True, default=str)
+
+    counts = Counter(key_of(r) for r in finished)
+    order = list(dict.fromkeys(key_of(r) for r in finished))  # newest first
+    ref = max(order, key=lambda k: (counts[k], -order.index(k)))
+    ref_settings = json.loads(ref)
+    prefix = f"{who}: " if who else ""
+    differs: Counter[str] = Counter()
+    for r in finished:
+        if key_of(r) != ref:
+            mine = picked(r)
+            diff = sorted(k for k in set(mine) | set(ref_settings) if mine.get(k) != ref_settings.get(k))
+            theirs, ours = _settings_text(mine, diff[:2]), _settings_text(ref_settings, diff[:2])
+            differs[f"{theirs} where this table has {ours}"] += 1
+    kept = [r for r in records if not r.finished or key_of(r) == ref]
+    for why, n in differs.most_common():
+        t.note(f"{prefix}{n} finished run{'s' * (n > 1)} not comparable left out: {why}.")
+    for split in splits:
+        name = f"{split}/n_steps"
+        steps = Counter(r.metrics[name] for r in kept if r.finished and name in r.metrics)
+        if len(steps) < 2:
+            continue
+        ref_steps = max(steps, key=lambda v: (steps[v], v))
+        other = [r for r in kept if r.finished and r.metrics.get(name, ref_steps) != ref_steps]
+        kept = [r for r in kept if r not in other]
+        listed = ", ".join(f"{int(v)}" for v in sorted({r.metrics[name] for r in other}))
+        t.note(
+            f"{prefix}{len(other)} finished run(s) scored on another number of {split} steps left out "
+            f"({listed} where this table has {int(ref_steps)})."
+        )
+    t.extra.setdefault("precision", set()).add(ref_settings.get("precision", "unrecorded"))
+    return kept
+
+
+def precision_caption(t: Table) -> None:
+    """Append the comparability rule and the precision the table's runs used to its caption."""
+    used = sorted(p for p in t.extra.get("precision", set()) if p != "unrecorded") or ["unrecorded"]
+    t.caption += f" {COMPARABLE_RULE} Precision (device/autocast dtype): {', '.join(used)}."
+
+
 def _target_label(target: str) -> str:
     return f"{target} ({UNITS[target].replace('*', '·')})"
 
@@ -419,7 +500,9 @@ def table2(records: list[RunRecord], loss: str = "tv_mse", dataset: str | None =
         f"(one per target, the paper's protocol). Loss {loss}, dataset {dataset or DASH}.",
         ["Model", "Window", "Parameters", "Seeds", "MAE", "SMAPE (%)", "R²"],
     )
-    runs, n_dupes = latest(pool, lambda r: (r.model, r.window, r.target, r.seed))
+    runs, n_dupes = latest(
+        comparable(t, pool, ("val", "test")), lambda r: (r.model, r.window, r.target, r.seed)
+    )
 
     # (model, window, seed) -> {"single": {target: run}, "multi": run}
     cells: dict[tuple, dict[str, Any]] = {}
@@ -500,7 +583,8 @@ def table2(records: list[RunRecord], loss: str = "tv_mse", dataset: str | None =
         t.note(f"Finished runs with another loss left out: {listed}; Table 3 compares the losses.")
     if ds_note:
         t.note(ds_note)
-    t.extra = {"best": best, "curves": curves, "dataset": dataset, "loss": loss}
+    precision_caption(t)
+    t.extra.update({"best": best, "curves": curves, "dataset": dataset, "loss": loss})
     return t
 
 
@@ -572,25 +656,71 @@ def table3(records: list[RunRecord], window: int = 100, dataset: str | None = No
         ["Quantity", *cols, *cols],
         groups=[("", 1), ("MSE loss", 4), ("TV-weighted MSE loss", 4)],
     )
+    both = comparable(t, pool, ("test",))
     groups = {
-        "MSE loss": [r for r in pool if r.loss == "mse"],
-        "TV-weighted MSE loss": [r for r in pool if r.loss == "tv_mse"],
+        "MSE loss": [r for r in both if r.loss == "mse"],
+        "TV-weighted MSE loss": [r for r in both if r.loss == "tv_mse"],
     }
     used = _per_target(t, groups, "run the `loss` sweep")
     status_notes(t, pool)
     if ds_note:
         t.note(ds_note)
-    t.extra = {"runs": used, "dataset": dataset, "window": window}
+    precision_caption(t)
+    t.extra.update({"runs": used, "dataset": dataset, "window": window})
     return t
 
 
-def table4(records: list[RunRecord], dataset: str | None = None) -> Table:
-    """DiagBiRNN-Skip on the sensor domain's test split: simulation-trained weights scored there
-    (mode=evaluate) vs weights fine-tuned there (mode=train, init_from set), per target."""
+def _scoring(key: str) -> bool:
+    """Settings both sides of Table 4 share: how the test split was scored and the weights' precision
+    (an evaluation run trains nothing, so it has no trainer settings)."""
+    return key.startswith("eval.") or key == "precision"
+
+
+def pair_by_source(t: Table, evaluated: list[RunRecord], tuned: list[RunRecord]):
+    """Table 4's two sides, paired: for each (target, seed), the evaluation run and the fine-tuned run
+    that start from one source run (their `motorsweep.init_from`); of several such pairs the newest.
+    Returns (evaluated, tuned) with one run each per paired (target, seed); counts the rest in notes."""
+    newest: dict[tuple, dict[str, RunRecord]] = {}
+    for side, runs in (("evaluate", evaluated), ("train", tuned)):
+        for r in sorted((r for r in runs if r.finished), key=lambda r: -r.start_time):
+            newest.setdefault((r.target, r.seed, r.init_from), {}).setdefault(side, r)
+    best: dict[tuple, dict[str, RunRecord]] = {}
+    for (target, seed, _), pair in newest.items():
+        if len(pair) == 2:
+            when = max(r.start_time for r in pair.values())
+            if (target, seed) not in best or when > max(r.start_time for r in best[(target, seed)].values()):
+                best[(target, seed)] = pair
+    used = {r.run_id for pair in best.values() for r in pair.values()}
+    unpaired = [r for r in (*evaluated, *tuned) if r.finished and r.run_id not in used]
+    lone = [r for r in unpaired if (r.target, r.seed) not in best]
+    if lone:
+        t.note(
+            f"{len(lone)} finished run(s) without a counterpart from the same source run (init_from) "
+            "left out: both sides of a row start from one simulation-trained run."
+        )
+    if len(unpaired) > len(lone):
+        t.note(
+            f"{len(unpaired) - len(lone)} run(s) of older source runs or pairs left out (newest pair counts)."
+        )
+    pairs = sorted(best.values(), key=lambda p: (p["evaluate"].target, p["evaluate"].seed or 0))
+    return [p["evaluate"] for p in pairs], [p["train"] for p in pairs]
+
+
+def table4(
+    records: list[RunRecord], window: int = 100, loss: str = "tv_mse", dataset: str | None = None
+) -> Table:
+    """DiagBiRNN-Skip at `window`, trained with `loss`, on the sensor domain's test split: simulation-
+    trained weights scored there (mode=evaluate) vs the same weights fine-tuned there (mode=train,
+    init_from set), per target; the two sides of a row start from one source run."""
     scope = [
         r
         for r in records
-        if r.model == DIAG and r.sensor and (r.mode == "evaluate" or (r.mode == "train" and r.init_from))
+        if r.model == DIAG
+        and r.sensor
+        and r.window == window
+        and r.loss == loss
+        and r.init_from
+        and r.mode in ("evaluate", "train")
     ]
     dataset, ds_note = pick_dataset(scope, dataset)
     pool = [r for r in scope if r.dataset == dataset]
@@ -598,16 +728,17 @@ def table4(records: list[RunRecord], dataset: str | None = None) -> Table:
     t = Table(
         "table4",
         "Table 4: Simulated vs fine-tuned model on the sensor domain",
-        "DiagBiRNN-Skip on the sensor-domain test split, per target: the model trained on simulation "
-        "(evaluation runs, mode=evaluate) and the same model fine-tuned on the sensor domain's "
-        f"fine-tuning split (init_from set); mean ± sample std over seeds. Dataset {dataset or DASH}.",
+        f"DiagBiRNN-Skip at W = {window} (loss {loss}) on the sensor-domain test split, per target: the "
+        "model trained on simulation (evaluation runs, mode=evaluate) and the same model fine-tuned on the "
+        "sensor domain's fine-tuning split; a row pairs the two runs that start from one simulation-trained "
+        f"run (init_from); mean ± sample std over seeds. Dataset {dataset or DASH}.",
         ["Quantity", *cols, *cols],
         groups=[("", 1), ("Simulated model", 4), ("Fine-tuned model", 4)],
     )
-    groups = {
-        "Simulated model": [r for r in pool if r.mode == "evaluate"],
-        "Fine-tuned model": [r for r in pool if r.mode == "train"],
-    }
+    both = comparable(t, pool, ("test",), keys=_scoring)
+    tuned = comparable(t, [r for r in both if r.mode == "train"], (), who="Fine-tuned model")
+    evaluated, tuned = pair_by_source(t, [r for r in both if r.mode == "evaluate"], tuned)
+    groups = {"Simulated model": evaluated, "Fine-tuned model": tuned}
     used = _per_target(t, groups, FINETUNE_HINT)
     status_notes(t, pool)
     if ds_note:
@@ -616,5 +747,6 @@ def table4(records: list[RunRecord], dataset: str | None = None) -> Table:
         t.notes = [n for n in t.notes if "no finished run" not in n]
         t.row_notes = {}
         t.note(f"No sensor-domain runs yet: {FINETUNE_HINT}.")
-    t.extra = {"runs": used, "dataset": dataset}
+    precision_caption(t)
+    t.extra.update({"runs": used, "dataset": dataset, "window": window, "loss": loss})
     return t

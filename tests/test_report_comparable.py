@@ -1,0 +1,192 @@
+"""The report's comparability rule: a table only puts side by side runs scored and trained alike.
+
+Runs are logged into a real SQLite store through MlflowClient (the `Store` of test_report.py) with the
+settings tag a real job writes (`config.run_settings` on a configuration composed by Hydra), then the
+tables are built and their cells and notes checked.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+
+from motorsweep import config, paths
+from motorsweep.report import load_runs, table2, table3, table4
+from test_report import TARGETS, Store, known
+
+DIAG = "encdec_diag_birnn_skip"
+
+
+def settings(*overrides: str, precision: str = "cpu/fp32", mode: str = "train") -> dict[str, str]:
+    """The `motorsweep.settings` tag of a run composed with `overrides`."""
+    config.register()
+    with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
+        cfg = config.resolved(compose("config", overrides=[*overrides, f"mode={mode}"]))
+    return {"motorsweep.settings": json.dumps(config.run_settings(cfg, precision), default=str)}
+
+
+def with_steps(metrics: dict[str, float], val: float = 1000.0, test: float = 2000.0) -> dict[str, float]:
+    return {**metrics, "val/n_steps": val, "test/n_steps": test}
+
+
+@pytest.fixture
+def store(tmp_path) -> Store:
+    return Store(f"sqlite:///{tmp_path / 'mlflow.db'}")
+
+
+def test_table2_leaves_out_runs_scored_with_other_eval_settings_or_steps(store):
+    plain = settings()
+    for seed in (0, 1, 2):
+        tags = settings("eval.margin=50") if seed == 2 else plain
+        for t in TARGETS:
+            store.run(
+                "ffnn_shallow", 20, t, seed, tags=tags, metrics=with_steps(known("ffnn_shallow", 20, t, seed))
+            )
+    for seed in (0, 1):
+        for t in TARGETS:
+            test_steps = 1900.0 if (seed, t) == (1, "i_q") else 2000.0
+            store.run(
+                "rnn_shallow",
+                30,
+                t,
+                seed,
+                tags=plain,
+                metrics=with_steps(known("rnn_shallow", 30, t, seed), test=test_steps),
+            )
+    t2 = table2(load_runs(store.uri).records)
+    rows = {row[0]: row for row in t2.rows}
+
+    ffnn = rows["Shallow Feed-Forward"]
+    assert ffnn[3] == 2  # seeds 0 and 1 only: seed 2 was scored with another margin
+    want = np.mean(
+        [np.mean([known("ffnn_shallow", 20, t, s)[f"test/{t}/mae"] for t in TARGETS]) for s in (0, 1)]
+    )
+    assert ffnn[4].mean == pytest.approx(want, rel=1e-12)
+    notes = " ".join(t2.notes)
+    assert (
+        "3 finished runs not comparable left out: eval.margin=50 where this table has eval.margin=100"
+        in notes
+    )
+
+    rnn = rows["Shallow RNN"]
+    assert rnn[3] == 1  # seed 1's i_q run was scored on other steps: that seed has no complete cell
+    assert (
+        "1 finished run(s) scored on another number of test steps left out (1900 where this table has 2000)"
+        in notes
+    )
+    assert "eval.margin, eval.step, eval.max_experiments" not in t2.caption  # the rule reads as prose
+    assert "equal eval settings (margin, step, max_experiments)" in t2.caption
+    assert "Precision (device/autocast dtype): cpu/fp32." in t2.caption
+
+
+def test_table3_does_not_merge_a_cuda_bf16_run_with_cpu_runs(store):
+    cpu, gpu = settings(), settings(precision="cuda/bf16")
+    for loss in ("mse", "tv_mse"):
+        for t in TARGETS:
+            store.run(DIAG, 100, t, 0, loss=loss, sweep="loss", tags=cpu)
+    for t in TARGETS:  # seed 1 of tv_mse ran on a GPU in bf16
+        store.run(
+            DIAG,
+            100,
+            t,
+            1,
+            loss="tv_mse",
+            sweep="loss",
+            tags={**gpu, "motorsweep.device": "cuda", "motorsweep.precision": "bf16"},
+        )
+    t3 = table3(load_runs(store.uri).records)
+    for row in t3.rows:
+        assert row[1] == 1 and row[5] == 1  # one seed each side: the bf16 seed is not averaged in
+    target = "i_d"
+    assert t3.rows[0][6].mean == known(DIAG, 100, target, 0, "tv_mse")[f"test/{target}/mae"]
+    assert (
+        "3 finished runs not comparable left out: precision=cuda/bf16 where this table has "
+        "precision=cpu/fp32" in " ".join(t3.notes)
+    )
+    assert t3.caption.endswith("Precision (device/autocast dtype): cpu/fp32.")
+
+    # With the GPU runs in the majority the table shows them and leaves the CPU runs out: never both.
+    for seed in (2, 3):
+        for t in TARGETS:
+            for loss in ("mse", "tv_mse"):
+                store.run(DIAG, 100, t, seed, loss=loss, sweep="loss", tags=gpu)
+    t3 = table3(load_runs(store.uri).records)
+    assert [row[1] for row in t3.rows] == [2, 2, 2] and [row[5] for row in t3.rows] == [3, 3, 3]
+    assert "precision=cpu/fp32 where this table has precision=cuda/bf16" in " ".join(t3.notes)
+    assert "cuda/bf16." in t3.caption and "cpu/fp32" not in t3.caption
+
+
+def _sensor(
+    store: Store,
+    target: str,
+    seed: int,
+    mode: str,
+    source: str,
+    mae: float,
+    window: int = 100,
+    tags: dict | None = None,
+) -> str:
+    tags = tags or (settings("dataset=sensor", mode=mode))
+    return store.run(
+        DIAG,
+        window,
+        target,
+        seed,
+        dataset="sensor",
+        sweep="finetune",
+        mode=mode,
+        init_from=source,
+        tags=tags,
+        metrics=with_steps(
+            {f"test/{target}/mae": mae, f"test/{target}/smape": mae / 2, f"test/{target}/r2": 0.5}
+        ),
+    )
+
+
+def test_table4_pairs_the_two_sides_by_their_source_run(store):
+    old, new = "a" * 32, "b" * 32  # two simulation-trained source runs (the source was retrained)
+    _sensor(store, "i_d", 0, "evaluate", old, 10.0)
+    _sensor(store, "i_d", 0, "train", new, 8.0)  # fine-tuned from the retrained source: no pair yet
+    for t in ("i_q", "torque"):
+        _sensor(store, t, 0, "evaluate", old, 11.0)
+        _sensor(store, t, 0, "train", old, 9.0)
+    _sensor(store, "i_q", 0, "train", old, 1.0, window=50)  # another window: not Table 4's
+    t4 = table4(load_runs(store.uri).records)
+    rows = {row[0].split()[0]: row for row in t4.rows}
+    assert rows["i_d"][1] is None and rows["i_d"][5] is None  # neither side alone
+    assert rows["i_q"][2].mean == 11.0 and rows["i_q"][6].mean == 9.0
+    assert (
+        "2 finished run(s) without a counterpart from the same source run (init_from) left out"
+        in " ".join(t4.notes)
+    )
+
+    _sensor(store, "i_d", 0, "evaluate", new, 12.0)  # the retrained source scored as it is: now a pair
+    t4 = table4(load_runs(store.uri).records)
+    rows = {row[0].split()[0]: row for row in t4.rows}
+    assert rows["i_d"][2].mean == 12.0 and rows["i_d"][6].mean == 8.0
+    assert "1 run(s) of older source runs or pairs left out" in " ".join(t4.notes)
+
+
+def test_table4_sides_must_be_scored_alike(store):
+    source = "c" * 32
+    for t in TARGETS:
+        _sensor(store, t, 0, "evaluate", source, 10.0)
+        _sensor(store, t, 0, "train", source, 8.0)
+    # a fine-tune run scored on fewer experiments is not set against a full evaluation
+    _sensor(store, "i_d", 1, "evaluate", "d" * 32, 10.0)
+    _sensor(
+        store,
+        "i_d",
+        1,
+        "train",
+        "d" * 32,
+        8.0,
+        tags=settings("dataset=sensor", "eval.max_experiments=1", mode="train"),
+    )
+    t4 = table4(load_runs(store.uri).records)
+    assert [row[1] for row in t4.rows] == [1, 1, 1] and [row[5] for row in t4.rows] == [1, 1, 1]
+    notes = " ".join(t4.notes)
+    assert "eval.max_experiments=1 where this table has eval.max_experiments=None" in notes
