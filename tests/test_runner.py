@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -315,3 +316,51 @@ def test_a_window_the_model_does_not_accept_is_not_applicable_in_a_sweep(home, s
         run_job(cfg)
     cfg["skip_unsupported_window"] = True
     assert run_job(cfg)["status"] == "not_applicable"
+
+
+def test_retraining_the_source_model_makes_the_finetune_run_again(home, store):
+    from motorsweep.train.job import run_job
+
+    base = ["model=ffnn_shallow", "window=20", f"mlflow.tracking_uri={store}", *FAST]
+    tune = [*base, "init_from=dataset:tiny", "trainer.lr=1e-4"]
+    client = MlflowClient(store)
+    source = run_job(compose_run(base))["run_id"]
+    first = run_job(compose_run(tune))
+    tags = client.get_run(first["run_id"]).data.tags
+    assert first["status"] == "finished"
+    assert tags["motorsweep.init_from"] == source and tags["motorsweep.init_from_ref"] == "dataset:tiny"
+    assert run_job(compose_run(tune))["status"] == "skipped"
+
+    retrained = run_job(compose_run([*base, "force=true"]))["run_id"]
+    assert retrained != source
+    again = run_job(compose_run(tune))  # same config, new source: a new run, not "skipped as finished"
+    assert again["status"] == "finished"
+    new_tags = client.get_run(again["run_id"]).data.tags
+    assert new_tags["motorsweep.init_from"] == retrained
+    assert new_tags["motorsweep.config_hash"] != tags["motorsweep.config_hash"]
+
+    scored = run_job(compose_run([*base, "mode=evaluate", "init_from=dataset:tiny"]))
+    ev = client.get_run(scored["run_id"]).data.tags
+    assert ev["motorsweep.init_from"] == retrained and ev["motorsweep.precision"] == "fp32"
+    settings = json.loads(ev["motorsweep.settings"])
+    assert settings["precision"] == "cpu/fp32" and settings["eval.step"] == 4
+    assert not any(k.startswith("trainer.") for k in settings)  # scoring trains nothing
+
+
+def test_device_and_precision_are_tags_and_part_of_the_identity(home, store):
+    from motorsweep.train.job import run_job
+
+    cfg = compose_run(["model=ffnn_shallow", "window=20", f"mlflow.tracking_uri={store}", *FAST])
+    out = run_job(cfg)
+    tags = MlflowClient(store).get_run(out["run_id"]).data.tags
+    assert (tags["motorsweep.device"], tags["motorsweep.precision"]) == ("cpu", "fp32")
+    settings = json.loads(tags["motorsweep.settings"])
+    assert settings["precision"] == "cpu/fp32" and settings["trainer.lr"] == 3e-3
+    assert settings["eval.margin"] == 100 and "model.name" not in settings and "seed" not in settings
+    here = {"init_from": None, "device": "cpu", "precision": "fp32"}
+    assert config.config_hash(cfg, here) == tags["motorsweep.config_hash"]
+    assert (
+        config.config_hash(cfg, {**here, "device": "cuda", "precision": "bf16"})
+        != tags["motorsweep.config_hash"]
+    )
+    assert config.config_hash(cfg, {**here, "device": "cuda"}) != tags["motorsweep.config_hash"]
