@@ -194,3 +194,47 @@ def test_follows_pred_device():
                 assert loss.device.type == device and loss.shape == ()
                 loss.backward()
                 assert pred.grad.device.type == device
+
+
+class _Offset(torch.nn.Module):
+    """A 'model' whose prediction is its input plus fixed errors per window: pred = x + err[x's index]."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x[:, :1] + x[:, 1:]
+
+
+def _batches(pred_err: torch.Tensor, y: torch.Tensor, sizes: list[int]):
+    """(x, y) batches with x = cat[y, err] on the channel axis, cut into `sizes` pieces."""
+    x = torch.cat([y, pred_err], dim=1)
+    out, i = [], 0
+    for n in sizes:
+        out.append((x[i : i + n], y[i : i + n]))
+        i += n
+    return out
+
+
+@pytest.mark.parametrize("name", ["mse", "tv_mse"])
+def test_validation_loss_is_the_whole_set_value_for_any_batching(name):
+    from motorsweep.train.loop import mean_loss
+
+    y, err = Y.float(), (PRED - Y).float()
+    loss_fn = make_loss({"name": name, **({"floor": 0.01} if name == "tv_mse" else {})})
+    whole = float(loss_fn(y + err, y))  # the three windows in one batch
+    for sizes in ([3], [1, 2], [2, 1], [1, 1, 1]):
+        got = mean_loss(_Offset(), loss_fn, _batches(err, y, sizes), torch.device("cpu"), amp=False)
+        assert got == pytest.approx(whole, rel=1e-6), sizes
+    if name == "tv_mse":
+        # sum w*se / sum w by hand: weights max(TV, 0.01) = 0.01, 0.3, 1; se = 1, 0.01, 0.0625
+        assert whole == pytest.approx((0.01 * 1 + 0.3 * 0.01 + 1 * 0.0625) / 1.31, rel=1e-6)
+        # the mean of per-batch values (what validation used to report) is another number
+        per_batch = [float(loss_fn(yb + xb[:, 1:], yb)) for xb, yb in _batches(err, y, [1, 2])]
+        assert (per_batch[0] * 1 + per_batch[1] * 2) / 3 != pytest.approx(whole, rel=1e-3)
+
+
+def test_whole_set_tv_mse_without_normalisation_divides_by_the_count():
+    from motorsweep.losses import loss_sums
+
+    sums = loss_sums(make_loss({"name": "tv_mse", "normalise": False, "floor": 0.0}))
+    num, den = sums(PRED.float(), Y.float())
+    assert float(num) == pytest.approx(0 * 1 + 0.3 * 0.01 + 1 * 0.0625, rel=1e-6) and float(den) == 3.0
+    assert loss_sums(lambda p, y: (p - y).abs().mean()) is None  # not from make_loss: no sums form
