@@ -132,10 +132,17 @@ def test_joblib_multirun_logs_four_children_under_one_parent_then_skips(home, tm
     assert all(r.info.status == "FINISHED" for r in children)
     assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parents[0].info.run_id}
     assert len({r.data.tags["motorsweep.config_hash"] for r in children}) == 4
+    # no sweep file: the parent is named after the command line's overrides, and its jobs tagged so
+    name = parents[0].data.tags["motorsweep.sweep"]
+    assert "model=ffnn_shallow,rnn_shallow" in name and parents[0].info.run_name == f"sweep {name}"
+    assert {r.data.tags["motorsweep.sweep"] for r in children} == {name}
     if attempt == 0:
         again = run_cli(_sweep_args(store), home)
         assert (again.stdout + again.stderr).count("skip ") == 4
         assert len(child_runs(store)) == 4
+        runs = client.search_runs([exp.experiment_id])
+        parents = [r for r in runs if r.data.tags.get("motorsweep.kind") == "parent"]
+        assert len(parents) == 1 and parents[0].data.tags["motorsweep.attempts"] == "2"  # no empty parent
 
 
 def test_killed_sweep_restarts_and_finishes_each_config_once(home, store, tmp_path):
@@ -192,7 +199,7 @@ def test_killed_sweep_restarts_and_finishes_each_config_once(home, store, tmp_pa
 
 
 def test_nan_loss_fails_that_run_and_the_sweep_goes_on(home, store):
-    run_cli(
+    proc = run_cli(
         [
             "-m",
             "model=ffnn_shallow",
@@ -207,6 +214,9 @@ def test_nan_loss_fails_that_run_and_the_sweep_goes_on(home, store):
     assert sorted(r.info.status for r in runs) == ["FAILED", "FINISHED"]
     failed = next(r for r in runs if r.info.status == "FAILED")
     assert "non-finite loss" in failed.data.tags["motorsweep.failure"]
+    # the sweep ends by naming the failed job (the override that differs) and why
+    listing = "1 of 2 jobs failed:\n  debug.nan_at_step=3: training loss is nan"
+    assert listing in proc.stderr, proc.stderr[-3000:]
 
 
 def _free_port() -> int:

@@ -390,6 +390,31 @@ def test_sweep_callback_creates_parent_before_jobs_and_closes_it(tmp_path, share
     assert run.data.tags["motorsweep.children.finished"] == "2"
 
 
+def test_sweep_parent_is_named_after_the_sweep_and_a_rerun_reuses_it(tmp_path, shared_store):
+    client = MlflowClient(shared_store)
+
+    def sweep(folder: str, name: str | None, task: list[str]) -> str:
+        cfg = OmegaConf.create({"sweep": name, "hydra": {"sweep": {"dir": str(tmp_path / folder)},
+                                                         "overrides": {"task": task}}})
+        callback = SweepCallback(tracking_uri=shared_store, experiment="named")
+        callback.on_multirun_start(cfg)
+        assert os.environ["MOTORSWEEP_SWEEP"] == (name or " ".join(task))  # the jobs' sweep tag
+        callback.on_multirun_end(cfg)
+        return parent_run_id(tmp_path / folder)
+
+    first = sweep("a", "demo", ["+sweep=demo"])
+    run = client.get_run(first)
+    assert run.info.run_name == "sweep demo" and run.data.tags["motorsweep.sweep"] == "demo"
+    # Run again (a new Hydra sweep folder, every job skipped): the same parent, not a new empty one.
+    assert sweep("b", "demo", ["+sweep=demo"]) == first
+    assert client.get_run(first).data.tags["motorsweep.attempts"] == "2"
+    # Other overrides are another sweep; without a sweep file its name is the command line's overrides.
+    other = sweep("c", None, ["model=lstm", "window=5,10"])
+    assert other != first and client.get_run(other).info.run_name == "sweep model=lstm window=5,10"
+    assert client.get_run(other).data.tags["motorsweep.sweep"] == "model=lstm window=5,10"
+    assert "MOTORSWEEP_SWEEP" not in os.environ
+
+
 def test_sweep_callback_stops_the_sweep_when_the_store_is_unreachable(tmp_path, capsys):
     callback = SweepCallback(tracking_uri="http://127.0.0.1:1", experiment="swept")
     with pytest.raises(SystemExit) as stop:
@@ -455,4 +480,7 @@ def test_real_hydra_multirun_with_a_raising_job_closes_parent_failed(tmp_path):
     assert rows["x=1"]["tags"][FAILURE_TAG] == "RuntimeError: job x=1 failed on purpose"
     top = rows["sweep tiny"]
     assert top["run_id"] == parent and top["status"] == "FAILED"
-    assert top["tags"][FAILURE_TAG] == "sweep stopped before all jobs returned"
+    # Hydra re-raises the job's error after the batch; the list of failed jobs still comes last.
+    listing = "1 of 2 jobs failed:\n  x=1: RuntimeError: job x=1 failed on purpose"
+    assert top["tags"][FAILURE_TAG] == listing
+    assert proc.stderr.rstrip().endswith(listing), proc.stderr[-2000:]

@@ -3,7 +3,8 @@
   store   configure(tracking_uri) -> uri, ensure_experiment(name) -> id, tag names, SQLite retries
   runs    RunLogger (one job's run), flatten_config, git_commit, previous_runs (resume), runs_frame,
           metric_history, download, load_model
-  sweep   SweepCallback (Hydra: one parent run per multirun), parent_run_id(sweep_dir)
+  sweep   SweepCallback (Hydra: one parent run per multirun, named after the sweep),
+          parent_run_id(sweep_dir), current_sweep()
 
 Typical job:
     configure(cfg.mlflow.tracking_uri); exp = ensure_experiment(cfg.mlflow.experiment)
@@ -53,13 +54,20 @@ from motorsweep.tracking.store import (  # noqa: E402
     ensure_experiment,
     retry_locked,
 )
-from motorsweep.tracking.sweep import PARENT_ENV, PARENT_FILE, SweepCallback, parent_run_id  # noqa: E402
+from motorsweep.tracking.sweep import (  # noqa: E402
+    PARENT_ENV,
+    PARENT_FILE,
+    SWEEP_ENV,
+    SweepCallback,
+    current_sweep,
+    parent_run_id,
+)
 
 __all__ = [
     "CONFIG_HASH_TAG", "DEVICE_TAG", "FAILURE_TAG", "HEARTBEAT_TAG", "HOST_TAG", "INIT_FROM_TAG", "KIND_TAG",
     "PARENT_ENV", "PARENT_FILE", "PARENT_TAG", "PID_TAG", "PRECISION_TAG", "SETTINGS_HASH_TAG",
-    "SETTINGS_TAG", "STALE_AFTER_S", "STALE_REASON", "SWEEP_TAG", "RunLogger", "SweepCallback",
-    "configure", "default_tags", "download", "ensure_experiment", "failure_summary", "flatten_config",
-    "git_commit", "is_stale", "load_model", "mark_stale", "metric_history", "parent_run_id",
+    "SETTINGS_TAG", "STALE_AFTER_S", "STALE_REASON", "SWEEP_ENV", "SWEEP_TAG", "RunLogger", "SweepCallback",
+    "configure", "current_sweep", "default_tags", "download", "ensure_experiment", "failure_summary",
+    "flatten_config", "git_commit", "is_stale", "load_model", "mark_stale", "metric_history", "parent_run_id",
     "previous_runs", "retry_locked", "runs_frame",
 ]

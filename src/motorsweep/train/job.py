@@ -243,8 +243,9 @@ def run_tags(job: Job, weights_precision: str) -> dict[str, str]:
         tracking.SETTINGS_TAG: json.dumps(settings, sort_keys=True, default=str),
         tracking.SETTINGS_HASH_TAG: settings_key(settings),
     }
-    if cfg.get("sweep"):
-        tags[tracking.SWEEP_TAG] = str(cfg["sweep"])
+    sweep = cfg.get("sweep") or tracking.current_sweep()  # a sweep file's name, else the parent's
+    if sweep:
+        tags[tracking.SWEEP_TAG] = str(sweep)
     if job.init_run:
         tags[tracking.INIT_FROM_TAG] = job.init_run
         if job.init_run != cfg["init_from"]:
