@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 
@@ -55,6 +57,26 @@ def test_recurrence_by_hand():
     b0 = torch.tanh(1.0 + 0.5 * b1)
     expected = torch.stack([torch.stack([f0, f1, f2]), torch.stack([b0, b1, b2])]).unsqueeze(0)
     torch.testing.assert_close(diag_birnn(x, w, u, b), expected)
+
+
+@pytest.mark.parametrize("fn", [diag_birnn, diag_birnn_reference])
+def test_per_direction_rows_by_hand(fn):
+    # Row 0 is the forward direction, row 1 the backward one: two steps worked out by hand.
+    #   forward  (w, u, b) = (1, 0.5, 0):    f0 = tanh(1),            f1 = tanh(-2 + 0.5 f0)
+    #   backward (w, u, b) = (2, -0.3, 0.1): g1 = tanh(2 (-2) + 0.1), g0 = tanh(2 (1) - 0.3 g1 + 0.1)
+    x = torch.tensor([[[1.0, -2.0]]], dtype=torch.float64)
+    w = torch.tensor([[1.0], [2.0]], dtype=torch.float64)
+    u = torch.tensor([[0.5], [-0.3]], dtype=torch.float64)
+    b = torch.tensor([[0.0], [0.1]], dtype=torch.float64)
+    f0 = math.tanh(1.0)
+    f1 = math.tanh(-2.0 + 0.5 * f0)
+    g1 = math.tanh(-4.0 + 0.1)
+    g0 = math.tanh(2.0 - 0.3 * g1 + 0.1)
+    expected = torch.tensor([[[f0, f1], [g0, g1]]], dtype=torch.float64)
+    torch.testing.assert_close(fn(x, w, u, b), expected, rtol=0, atol=1e-12)
+    # the check tells the rows apart: the directions' parameters swapped give other numbers
+    swapped = fn(x, w.flip(0), u.flip(0), b.flip(0))
+    assert (swapped - expected).abs().max() > 0.1
 
 
 def test_initialisation_is_the_authors():

@@ -50,3 +50,71 @@ def test_middle_value_model_is_scored_on_the_window_centred_on_each_step():
 def test_too_short_experiments_are_a_clear_error():
     with pytest.raises(ValueError, match="too short to score"):
         scored_steps(150, margin=100, step=1)
+
+
+# ---- evaluate_split on models whose output is known -------------------------------------------------------
+
+
+class Echo(torch.nn.Module):
+    """Returns normalised input channel 0 (u_d) plus `offset` (normalised units), seq2seq or middle value."""
+
+    def __init__(self, output_mode: str, offset: float = 0.0):
+        super().__init__()
+        self.output_mode, self.out_channels, self.offset = output_mode, 1, offset
+
+    def forward(self, x):
+        out = x[:, :1, :] + self.offset
+        return out if self.output_mode == "seq2seq" else out[..., x.shape[-1] // 2]
+
+
+def experiments_with_i_d_equal_to_u_d(n: int = 2, T: int = 700, seed: int = 0) -> list[np.ndarray]:
+    """Random experiments (T, CHANNELS) whose i_d column is the u_d column: a model that echoes u_d
+    predicts i_d exactly (both columns get the same min/max, so the same normalisation)."""
+    from motorsweep.signals import CHANNELS
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        x = rng.normal(size=(T, len(CHANNELS))).cumsum(axis=0).astype(np.float32)
+        x[:, CHANNELS.index("i_d")] = x[:, CHANNELS.index("u_d")]
+        out.append(x)
+    return out
+
+
+@pytest.mark.parametrize("mode", ["seq2seq", "middle"])
+def test_a_model_returning_the_true_target_scores_mae_0_and_r2_1(mode):
+    from motorsweep.data import Normaliser
+    from motorsweep.signals import CHANNELS, INPUTS
+    from motorsweep.train.evaluate import evaluate_split
+
+    exps = experiments_with_i_d_equal_to_u_d()
+    norm = Normaliser.fit(exps, list(CHANNELS))
+    s = evaluate_split(Echo(mode), exps, norm, list(INPUTS), ["i_d"], 40, torch.device("cpu"), margin=50)
+    assert s.n_steps == 2 * (700 - 2 * 50) and s.n_experiments == 2
+    m = s.metrics["i_d"]
+    assert m["mae"] == pytest.approx(0.0, abs=1e-4) and m["rmse"] == pytest.approx(0.0, abs=1e-4)
+    assert m["r2"] == pytest.approx(1.0, abs=1e-9) and m["smape"] == pytest.approx(0.0, abs=1e-4)
+
+
+@pytest.mark.parametrize("mode", ["seq2seq", "middle"])
+def test_a_constant_offset_is_scored_in_physical_units(mode):
+    from motorsweep.data import Normaliser
+    from motorsweep.signals import CHANNELS, INPUTS
+    from motorsweep.train.evaluate import evaluate_split
+
+    exps = experiments_with_i_d_equal_to_u_d(seed=1)
+    norm = Normaliser.fit(exps, list(CHANNELS))
+    col = CHANNELS.index("i_d")
+    lo = min(float(e[:, col].min()) for e in exps)
+    hi = max(float(e[:, col].max()) for e in exps)
+    offset_a = 0.1 * (hi - lo) / 2  # 0.1 in (-1, 1) units is 5 % of the range, in amperes
+    s = evaluate_split(
+        Echo(mode, 0.1), exps, norm, list(INPUTS), ["i_d"], 40, torch.device("cpu"), margin=50, step=3
+    )
+    m = s.metrics["i_d"]
+    assert m["mae"] == pytest.approx(offset_a, rel=1e-4) and m["rmse"] == pytest.approx(offset_a, rel=1e-4)
+    scored = np.concatenate([e[np.arange(50, 650, 3), col] for e in exps]).astype(np.float64)
+    assert s.n_steps == len(scored)
+    assert m["r2"] == pytest.approx(1 - offset_a**2 / scored.var(), rel=1e-4)
+    smape = 100 * np.mean(offset_a / (np.abs(scored + offset_a) + np.abs(scored)))
+    assert m["smape"] == pytest.approx(smape, rel=1e-3)

@@ -418,15 +418,34 @@ def test_all_formats_figures_and_index(filled, built):
     )
 
 
-def test_table1_from_the_model_code(tmp_path):
+# Parameter counts at W = 100 with one output channel, as published (the FFNNs from their W formula,
+# 3072·W + 657,409 and 3072·W + 690,177): the Table 1 column must match these, not the code that makes it.
+TABLE1_PARAMS = {
+    "Shallow Feed-Forward": 964_609,
+    "Deep Feed-Forward": 997_377,
+    "Shallow RNN": 9_889,
+    "Deep RNN": 12_001,
+    "Shallow LSTM": 13_441,
+    "Deep LSTM": 21_889,
+    "Shallow CNN": 518_721,
+    "Deep CNN": 650_049,
+    "Shallow EncDec": 309_185,
+    "Deep EncDec": 1_096_385,
+    "Skip": 364_801,
+    "RNN-Skip": 638_145,
+    "BiRNN-Skip": 967_105,
+    "DiagBiRNN-Skip": 618_465,
+}
+
+
+def test_table1_counts_are_the_published_ones(tmp_path):
     build_report(load_runs(f"sqlite:///{tmp_path / 'none.db'}"), tmp_path / "rep")
     assert not (tmp_path / "none.db").exists()  # a report never creates a store
     rows = rows_of(tmp_path / "rep" / "table1.csv")
-    for key in MODELS:
-        s = summarize(build_model(default_config(key), 100))
-        assert rows[label(key)]["Architecture"] == s["architecture"]
-        assert rows[label(key)]["Parameters"] == str(s["params"])
-    assert rows["Shallow CNN"]["Parameters"] == "518721" and rows["DiagBiRNN-Skip"]["Parameters"] == "618465"
+    assert {name: int(row["Parameters"]) for name, row in rows.items()} == TABLE1_PARAMS
+    assert rows["Shallow CNN"]["Family"] == "cnn" and rows["Skip"]["Family"] == "encdec"
+    assert rows["DiagBiRNN-Skip"]["Architecture"] == "4 Conv → 4 DiagBiRNN → 4 ConvTranspose"
+    assert rows["Shallow Feed-Forward"]["Input"] == "Flattened vector"
     assert "No runs read: no MLflow store" in (tmp_path / "rep" / "index.md").read_text()
 
 
