@@ -410,10 +410,18 @@ def comparable(
     return kept
 
 
-def precision_caption(t: Table) -> None:
+TABLE4_RULE = (
+    "The two sides are compared only when scored alike (equal eval settings and test/n_steps) from "
+    "weights of one precision; the fine-tuned runs also share their trainer settings (an evaluation run "
+    "trains nothing)."
+)
+
+
+def precision_caption(t: Table, rule: str = COMPARABLE_RULE) -> None:
     """Append the comparability rule and the precision the table's runs used to its caption."""
-    used = sorted(p for p in t.extra.get("precision", set()) if p != "unrecorded") or ["unrecorded"]
-    t.caption += f" {COMPARABLE_RULE} Precision (device/autocast dtype): {', '.join(used)}."
+    seen = t.extra.get("precision", set())  # empty: the table has no finished run
+    used = sorted(p for p in seen if p != "unrecorded") or (["unrecorded"] if seen else [DASH])
+    t.caption += f" {rule} Precision (device/autocast dtype): {', '.join(used)}."
 
 
 def _target_label(target: str) -> str:
@@ -747,6 +755,6 @@ def table4(
         t.notes = [n for n in t.notes if "no finished run" not in n]
         t.row_notes = {}
         t.note(f"No sensor-domain runs yet: {FINETUNE_HINT}.")
-    precision_caption(t)
+    precision_caption(t, TABLE4_RULE)
     t.extra.update({"runs": used, "dataset": dataset, "window": window, "loss": loss})
     return t

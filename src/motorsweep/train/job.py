@@ -126,8 +126,8 @@ class Job:
     """One configuration with everything its config leaves open resolved (what `prepare` returns).
 
     precision: what training autocasts to (fp32 | bf16 | fp16; an evaluation run scores in fp32);
-    identity: {"init_from", "device", "precision", ...} hashed with the config into `config_hash`;
-    settings: what a table holds equal between the runs it compares (`config.run_settings`)."""
+    init_run: the run id `init_from` resolves to (None: a fresh model);
+    identity: {"init_from", "device", "precision", ...}, hashed with the config into `config_hash`."""
 
     cfg: dict
     trainer: TrainerConfig
