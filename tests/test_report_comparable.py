@@ -56,6 +56,8 @@ def test_table2_leaves_out_runs_scored_with_other_eval_settings_or_steps(store):
                 tags=plain,
                 metrics=with_steps(known("rnn_shallow", 30, t, seed), test=test_steps),
             )
+    for t in TARGETS:  # a seed logged before runs recorded their settings: left out, not mixed in
+        store.run("ffnn_shallow", 20, t, 3, metrics=with_steps(known("ffnn_shallow", 20, t, 3)))
     t2 = table2(load_runs(store.uri).records)
     rows = {row[0]: row for row in t2.rows}
 
@@ -71,6 +73,7 @@ def test_table2_leaves_out_runs_scored_with_other_eval_settings_or_steps(store):
         in notes
     )
 
+    assert "3 finished runs not comparable left out: no settings recorded" in notes
     rnn = rows["Shallow RNN"]
     assert rnn[3] == 1  # seed 1's i_q run was scored on other steps: that seed has no complete cell
     assert (

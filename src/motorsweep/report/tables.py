@@ -380,12 +380,15 @@ def comparable(
 
     counts = Counter(key_of(r) for r in finished)
     order = list(dict.fromkeys(key_of(r) for r in finished))  # newest first
-    ref = max(order, key=lambda k: (counts[k], -order.index(k)))
+    # runs logged before settings were recorded ({}) are the reference only when no run has settings
+    ref = max(order, key=lambda k: (k != "{}", counts[k], -order.index(k)))
     ref_settings = json.loads(ref)
     prefix = f"{who}: " if who else ""
     differs: Counter[str] = Counter()
     for r in finished:
-        if key_of(r) != ref:
+        if key_of(r) == "{}" != ref:
+            differs["no settings recorded (logged by an older motorsweep; run its configuration again)"] += 1
+        elif key_of(r) != ref:
             mine = picked(r)
             diff = sorted(k for k in set(mine) | set(ref_settings) if mine.get(k) != ref_settings.get(k))
             theirs, ours = _settings_text(mine, diff[:2]), _settings_text(ref_settings, diff[:2])
