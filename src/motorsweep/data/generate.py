@@ -29,6 +29,7 @@ from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 
 from motorsweep import paths
 from motorsweep.data import recordings, sensor
+from motorsweep.data.seeds import experiment_seed
 from motorsweep.data.store import (
     FORMAT,
     FORMAT_VERSION,
@@ -121,15 +122,7 @@ def load_dataset_config(name: str, overrides: Mapping | None = None, conf_dir: P
 
 
 # ---------------------------------------------------------------------------------------------------
-# Seeds, splits, hash
-
-
-def experiment_seed(dataset_seed: int, index: int) -> int:
-    """Seed of experiment `index`: independent streams per (dataset seed, index), 32-bit.
-
-    Adding experiments to a dataset keeps the seeds of the existing ones.
-    """
-    return int(np.random.SeedSequence([int(dataset_seed), int(index)]).generate_state(1)[0])
+# Splits, hash (experiment seeds: seeds.py)
 
 
 def assign_splits(n: int, fractions: SplitFractions, seed: int) -> list[str]:

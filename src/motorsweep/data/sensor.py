@@ -59,6 +59,7 @@ from typing import Any
 import numpy as np
 
 from motorsweep.data.recordings import FinetuneSplit, finetune_labels, split_pieces, validate_split
+from motorsweep.data.seeds import experiment_seed
 from motorsweep.data.store import DatasetConfigError, DatasetError
 from motorsweep.signals import CHANNELS, SAMPLE_RATE_HZ
 
@@ -413,8 +414,6 @@ def simulate_plant(cfg: SensorDatasetConfig, indices: list[int] | None = None):
 
 
 def _seed(cfg: SensorDatasetConfig, index: int) -> int:
-    from motorsweep.data.generate import experiment_seed
-
     return experiment_seed(cfg.seed, index)
 
 
