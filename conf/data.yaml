@@ -4,7 +4,7 @@ defaults:
   - override hydra/job_logging: stdout   # console only: no log file
   - _self_
 
-verify: false        # generate/info: also check every file's sha256 (reads the whole dataset)
+verify: false        # generate/info: re-read every file's sha256 (false: only files changed since last verified)
 force: false         # generate: delete an existing (e.g. damaged) copy and make it again
 experiment: null     # plot: experiment id (e.g. exp0003); null = the first test experiment
 path: null           # plot/info: an existing dataset folder instead of dataset=NAME

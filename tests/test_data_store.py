@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 
 import numpy as np
@@ -79,14 +80,110 @@ def test_missing_and_short_files_are_named(copy_of_tiny):
     assert str(copy_of_tiny) in str(err.value) and "\n" not in str(err.value)
 
 
-def test_damaged_bytes_need_verify(copy_of_tiny):
-    f = copy_of_tiny / "exp0001.npy"
-    data = bytearray(f.read_bytes())
-    data[-5] ^= 0xFF  # same size, different content
-    f.write_bytes(bytes(data))
-    open_dataset(copy_of_tiny)  # the size check cannot see it
+def flip_bit(file, offset: int = -5) -> None:
+    """Flip one bit of `file` in place (same size) and put its mtime back as it was."""
+    st = file.stat()
+    data = bytearray(file.read_bytes())
+    data[offset] ^= 0x01
+    file.write_bytes(bytes(data))
+    os.utime(file, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert file.stat().st_size == st.st_size and file.stat().st_mtime_ns == st.st_mtime_ns
+
+
+def test_a_flipped_bit_is_caught_on_the_next_open_even_with_mtime_restored(copy_of_tiny):
+    ds = open_dataset(copy_of_tiny)  # a copy (new inodes): every file is read once, then recorded
+    assert ds.verify(cached=True) == 0  # nothing changed since: nothing is read again
+    flip_bit(copy_of_tiny / "exp0001.npy")
+    open_dataset(copy_of_tiny, verify=False)  # sizes only: cannot see it
+    with pytest.raises(DatasetError, match="exp0001.npy does not match its sha256") as err:
+        open_dataset(copy_of_tiny)
+    assert str(copy_of_tiny) in str(err.value) and "\n" not in str(err.value)
     with pytest.raises(DatasetError, match="exp0001.npy does not match its sha256"):
-        open_dataset(copy_of_tiny, verify=True)
+        open_dataset(copy_of_tiny)  # a failed file is not recorded as verified
+    flip_bit(copy_of_tiny / "exp0001.npy")  # flipped back: the bytes pass again
+    assert open_dataset(copy_of_tiny).verify(cached=True) == 0
+
+
+def test_the_verification_record_follows_stat_and_manifest(copy_of_tiny):
+    open_dataset(copy_of_tiny)
+    record = json.loads((copy_of_tiny / ".verified.json").read_text())
+    assert set(record["files"]) == {f"exp{i:04d}.npy" for i in range(8)}
+    ds = open_dataset(copy_of_tiny)
+    os.utime(copy_of_tiny / "exp0004.npy")  # touched: read again, same bytes pass
+    assert ds.verify(cached=True) == 1
+    assert ds.verify(cached=True) == 0
+    assert ds.verify(cached=False) == 8  # verify=True reads everything
+    m = json.loads((copy_of_tiny / "manifest.json").read_text())
+    (copy_of_tiny / "manifest.json").write_text(json.dumps(m, indent=2))  # another manifest
+    assert open_dataset(copy_of_tiny, verify=False).verify(cached=True) == 8
+    (copy_of_tiny / ".verified.json").write_text("{ broken")  # a damaged record is only a cache miss
+    assert open_dataset(copy_of_tiny, verify=False).verify(cached=True) == 8
+
+
+def test_a_new_dataset_is_recorded_verified_by_its_writer(tiny):
+    # the writer hashed the bytes it wrote: the first open reads nothing again
+    assert (tiny.path / ".verified.json").is_file()
+    assert tiny.verify(cached=True) == 0
+
+
+def test_values_are_checked_finite_and_inside_the_manifest_range(copy_of_tiny):
+    from motorsweep.data import Normaliser, normalised_arrays
+
+    f = copy_of_tiny / "exp0002.npy"
+    x = np.load(f)
+    x[1234, CHANNELS.index("i_q")] = np.nan
+    np.save(f, x)  # same size; its sha256 in the manifest is now stale
+    ds = open_dataset(copy_of_tiny, verify=False)
+    norm = Normaliser.from_dataset(ds)
+    split = ds.experiment(ds.experiment_ids()[2])["split"]
+    pattern = r"exp0002.npy channel i_q row 1234 \(t = 4.936 s\) is nan"
+    with pytest.raises(DatasetError, match=pattern):
+        normalised_arrays(ds, split, norm)
+    with pytest.raises(DatasetError, match=pattern):
+        ds.arrays(split)
+    x[1234, CHANNELS.index("i_q")] = 1e30
+    np.save(f, x)
+    with pytest.raises(DatasetError, match=r"exp0002.npy channel i_q row 1234 .* is 1e\+30, outside the "):
+        ds.arrays(split)
+    m = json.loads((copy_of_tiny / "manifest.json").read_text())
+    m["experiments"][2]["sha256"] = hashlib.sha256(f.read_bytes()).hexdigest()  # a consistent manifest
+    (copy_of_tiny / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(DatasetError, match=r"exp0002.npy channel i_q row 1234 .* outside the"):
+        open_dataset(copy_of_tiny)  # caught on open, with its checksum right
+
+
+def test_unknown_or_missing_splits_name_the_manifest(copy_of_tiny):
+    mfile = copy_of_tiny / "manifest.json"
+    good = json.loads(mfile.read_text())
+    m = json.loads(mfile.read_text())
+    m["splits"]["validation"] = m["splits"].pop("val")
+    mfile.write_text(json.dumps(m))
+    with pytest.raises(DatasetError) as err:
+        open_dataset(copy_of_tiny)
+    msg = str(err.value)
+    assert str(mfile) in msg and "splits are train, test, validation, expected train, val, test" in msg
+    assert "missing val; unknown validation" in msg and "\n" not in msg
+    m = dict(good, splits={"train": good["splits"]["train"]})
+    mfile.write_text(json.dumps(m))
+    with pytest.raises(DatasetError, match=r"splits are train, expected .* \(missing val, test\)"):
+        open_dataset(copy_of_tiny)
+    m = json.loads(json.dumps(good))
+    m["splits"]["test"].append("exp0099")
+    mfile.write_text(json.dumps(m))
+    with pytest.raises(DatasetError, match="split test names experiment 'exp0099'"):
+        open_dataset(copy_of_tiny)
+
+
+def test_content_digest_follows_the_bytes_not_the_folder(tiny, copy_of_tiny):
+    assert open_dataset(copy_of_tiny).content_digest == tiny.content_digest
+    assert len(tiny.content_digest) == 64
+    x = np.load(copy_of_tiny / "exp0005.npy")
+    x[0, 0] += 1.0
+    np.save(copy_of_tiny / "exp0005.npy", x)
+    m = json.loads((copy_of_tiny / "manifest.json").read_text())
+    m["experiments"][5]["sha256"] = hashlib.sha256((copy_of_tiny / "exp0005.npy").read_bytes()).hexdigest()
+    (copy_of_tiny / "manifest.json").write_text(json.dumps(m))
+    assert open_dataset(copy_of_tiny, verify=False).content_digest != tiny.content_digest
 
 
 def test_unreadable_manifest_and_header(copy_of_tiny):
@@ -94,7 +191,9 @@ def test_unreadable_manifest_and_header(copy_of_tiny):
     data = bytearray(f.read_bytes())
     data[:6] = b"NOTNPY"
     f.write_bytes(bytes(data))
-    ds = open_dataset(copy_of_tiny)
+    with pytest.raises(DatasetError, match="exp0002.npy does not match its sha256"):
+        open_dataset(copy_of_tiny)
+    ds = open_dataset(copy_of_tiny, verify=False)  # sizes only: found when it is loaded
     with pytest.raises(DatasetError, match="exp0002.npy cannot be read"):
         ds.load("exp0002")
     (copy_of_tiny / "manifest.json").write_text('{"format": "motorsweep-dataset", "format_version": 1}')

@@ -6,7 +6,8 @@
 
 Overrides: dataset.n_experiments=4; the paper's 70/30 split: dataset.split.val=0.3 dataset.split.test=0;
 +dataset.sim.motor.J=0.09 (simulator keys need the +: the sim: node is empty by default);
-experiment=exp0003, seconds=20 (plot); verify=true (check every sha256); force=true (remake);
+experiment=exp0003, seconds=20 (plot); force=true (remake); verify=true (re-read every file's sha256;
+by default only the files changed since they were last verified are read);
 path=/a/dataset/folder (plot/info on a folder instead of dataset=NAME).
 The root is the current directory or $MOTORSWEEP_HOME.
 """
@@ -28,11 +29,11 @@ COMMANDS = ("generate", "plot", "info")
 def run(command: str, cfg: DictConfig) -> None:
     """One subcommand on a composed config; prints its result to stdout."""
     if command != "generate" and cfg.get("path"):
-        ds = open_dataset(cfg.path, verify=cfg.verify)
+        ds = open_dataset(cfg.path, verify=cfg.verify or None)
     else:
         ds = ensure_dataset(
             OmegaConf.to_container(cfg.dataset, resolve=True),
-            verify=cfg.verify,
+            verify=cfg.verify or None,
             force=cfg.force and command == "generate",
         )
     if command == "generate":

@@ -387,14 +387,15 @@ def ensure_dataset(
     root: str | Path | None = None,
     progress: bool = True,
     *,
-    verify: bool = False,
+    verify: bool | None = None,
     force: bool = False,
 ) -> StoredDataset:
     """The dataset for `dataset_cfg`, generated under `<root>/data/` if it does not exist yet.
 
     dataset_cfg: a mapping (e.g. the Hydra `dataset` node), a SimDatasetConfig, or the name of a
     conf/dataset/ config. root: the output root (default motorsweep.paths.home()).
-    verify: also check every file's sha256. force: delete an existing (e.g. damaged) copy and
+    verify: as open_dataset's (None: the sha256s of files changed since their last verification;
+    True: of every file; False: sizes only). force: delete an existing (e.g. damaged) copy and
     generate it again. A damaged existing copy without force raises DatasetError naming it and
     saying what to do.
     """

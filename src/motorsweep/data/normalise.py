@@ -115,6 +115,8 @@ def normalised_arrays(
 
     channels default to all of ds.channels (so CHANNELS indices still apply). The arrays are row
     blocks of one contiguous buffer, which WindowDataset then serves windows from without a copy.
+    Each value is checked on the way (StoredDataset.check_values): a NaN or a value outside the
+    manifest's min/max raises DatasetError naming the file, channel and row, not a non-finite loss.
     """
     channels = list(ds.channels if channels is None else channels)
     cols = [ds.channels.index(c) for c in channels]
@@ -127,6 +129,7 @@ def normalised_arrays(
         block = buf[row : row + n]
         for a in range(0, n, 1 << 16):  # bounded float64 temporaries
             part = src[a : a + (1 << 16)][:, cols]
+            ds.check_values(exp_id, part, channels, first_row=a)
             block[a : a + len(part)] = normaliser.transform(part, channels)
         out.append(block)
         row += n

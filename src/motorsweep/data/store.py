@@ -34,8 +34,17 @@ Reading one experiment with numpy only::
 ``sha256`` is the checksum of the whole ``.npy`` file (``sha256sum exp0000.npy`` agrees) and ``bytes``
 its size. Writing goes to ``<name>-<hash12>.tmp-<pid>/`` and the folder is renamed into place only
 after every file and then the manifest are on disk, so an interrupted generation never leaves a
-folder that looks complete. :func:`open_dataset` checks the manifest and every file's size on each
-open (cheap), and the checksums with ``verify=True`` (reads everything: slow on the 100-h set).
+folder that looks complete.
+
+Checks on open (:func:`open_dataset`): the manifest (keys, splits exactly train/val/test) and every
+file's size, each time (cheap); and every file's sha256 and values (finite, inside the manifest's
+per-channel min/max), for each file that changed since it was last verified. ``.verified.json`` in
+the folder (written atomically, safe to delete) remembers, per file, the sha256 it was verified
+against and its (size, mtime_ns, ctime_ns, inode) at that time; a file whose stat differs is read
+again. A write to a file changes its ctime, and ctime cannot be set back from user space (``touch``
+and ``os.utime`` restore mtime, never ctime), so a changed byte is caught even with the mtime
+restored; a copy of the folder (new inodes) is verified once. Not caught without ``verify=True``
+(which re-reads everything): a change that bypasses the file system (a raw disk write, bit rot).
 """
 
 from __future__ import annotations
@@ -53,6 +62,8 @@ import numpy as np
 FORMAT = "motorsweep-dataset"
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
+VERIFIED = ".verified.json"  # the checksum cache (module docstring)
+VERIFIED_FORMAT = "motorsweep-verified-1"
 SPLITS = ("train", "val", "test")
 TMP_MARK = ".tmp-"
 
@@ -85,6 +96,19 @@ class StoredDataset:
         self.units: dict[str, str] = {c["name"]: c["unit"] for c in manifest["channels"]}
         self.sample_rate_hz: float = float(manifest["sample_rate_hz"])
         self._by_id = {e["id"]: e for e in manifest["experiments"]}
+
+    @property
+    def content_digest(self) -> str:
+        """sha256 (hex) of what the data is: channels, rate, and each experiment's id, split and file
+        sha256 from the manifest. Two datasets with equal digests hold the same bytes in the same
+        splits; a regenerated dataset whose bytes differ gets another digest (runs hash it)."""
+        payload = {
+            "channels": list(self.channels),
+            "sample_rate_hz": self.sample_rate_hz,
+            "experiments": sorted([e["id"], e["split"], e["sha256"]] for e in self.manifest["experiments"]),
+        }
+        blob = json.dumps(payload, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()
 
     def __repr__(self) -> str:
         return f"StoredDataset({str(self.path)!r}, {len(self._by_id)} experiments)"
@@ -122,9 +146,44 @@ class StoredDataset:
             )
         return arr
 
-    def arrays(self, split: str | None = None) -> list[np.ndarray]:
-        """The memmaps of every experiment of `split` (None: all), in id order."""
-        return [self.load(i) for i in self.experiment_ids(split)]
+    def arrays(self, split: str | None = None, check: bool = True) -> list[np.ndarray]:
+        """The memmaps of every experiment of `split` (None: all), in id order.
+
+        check: read each once and raise DatasetError, naming the file and channel, on a value that is
+        not finite or lies outside the manifest's min/max for it (see check_values).
+        """
+        out = [self.load(i) for i in self.experiment_ids(split)]
+        if check:
+            for i, a in zip(self.experiment_ids(split), out, strict=True):
+                self.check_values(i, a)
+        return out
+
+    def check_values(
+        self, exp_id: str, block: np.ndarray, channels: list[str] | None = None, first_row: int = 0
+    ) -> None:
+        """Raise DatasetError unless every value of `block` is finite and inside the manifest's
+        [min, max] of experiment `exp_id` for its channel.
+
+        block: (rows, len(channels)) physical values, e.g. rows first_row.. of ds.load(exp_id) (a memmap
+        is read in slices of 65536 rows); channels: its columns' names (default: all, column order).
+        """
+        entry = self.experiment(exp_id)
+        cols = [self.channels.index(c) for c in (channels or self.channels)]
+        lo = np.asarray(entry["min"], dtype=np.float64)[cols]
+        hi = np.asarray(entry["max"], dtype=np.float64)[cols]
+        for a in range(0, len(block), 1 << 16):
+            part = np.asarray(block[a : a + (1 << 16)])
+            bad = ~(np.isfinite(part) & (part >= lo) & (part <= hi))  # NaN compares False: caught
+            if bad.any():
+                r, k = (int(v[0]) for v in np.nonzero(bad))
+                row, name, v = first_row + a + r, self.channels[cols[k]], float(part[r, k])
+                where = f"{entry['file']} channel {name} row {row} (t = {row / self.sample_rate_hz:.3f} s)"
+                if not np.isfinite(v):
+                    raise _damaged(self.path, f"{where} is {v} (the values must be finite)")
+                raise _damaged(
+                    self.path,
+                    f"{where} is {v:.7g}, outside the manifest's range [{lo[k]:.7g}, {hi[k]:.7g}] for it",
+                )
 
     def n_samples(self, split: str | None = None) -> int:
         return sum(self._by_id[i]["n_samples"] for i in self.experiment_ids(split))
@@ -165,11 +224,44 @@ class StoredDataset:
             )
         return "\n".join(lines)
 
-    def verify(self) -> None:
-        """Check every file's sha256 against the manifest (reads the whole dataset)."""
+    def verify(self, cached: bool = False, manifest_sha256: str | None = None) -> int:
+        """Check files' sha256 against the manifest and their values (check_values); returns how many
+        files were read.
+
+        cached=False reads every file; cached=True skips a file whose stat and expected sha256 equal
+        those that .verified.json recorded when it last passed under the same manifest (its sha256:
+        manifest_sha256, default: read the manifest). The record is rewritten atomically afterwards
+        (a read-only folder just is not cached). A large read shows a progress line on stderr.
+        """
+        from motorsweep.progress import Progress
+
+        if manifest_sha256 is None:
+            manifest_sha256 = file_sha256(self.path / MANIFEST)
+        record = _read_verified(self.path, manifest_sha256) if cached else {}
+        todo, kept = [], {}
         for e in self.manifest["experiments"]:
-            if file_sha256(self.path / e["file"]) != e["sha256"]:
-                raise _damaged(self.path, f"{e['file']} does not match its sha256 in the manifest")
+            key = _stat_key(self.path / e["file"])
+            old = record.get(e["file"])
+            if old is not None and old.get("stat") == key and old.get("sha256") == e["sha256"]:
+                kept[e["file"]] = old
+            else:
+                todo.append((e, key))
+        total = sum(e["bytes"] for e, _ in todo)
+        with Progress(len(todo), f"verifying {self.path.name}", " files", enabled=total > 256 << 20) as p:
+            for e, key in todo:
+                if file_sha256(self.path / e["file"]) != e["sha256"]:
+                    raise _damaged(
+                        self.path,
+                        f"{e['file']} does not match its sha256 in the manifest "
+                        f"(its bytes changed after it was written)",
+                    )
+                self.check_values(e["id"], self.load(e["id"]))
+                if _stat_key(self.path / e["file"]) == key:  # not rewritten while it was being read
+                    kept[e["file"]] = {"stat": key, "sha256": e["sha256"]}
+                p.update(1)
+        if todo or set(kept) != set(record):
+            _write_verified(self.path, manifest_sha256, kept)
+        return len(todo)
 
 
 def file_sha256(path: Path, block: int = 1 << 22) -> str:
@@ -180,11 +272,80 @@ def file_sha256(path: Path, block: int = 1 << 22) -> str:
     return h.hexdigest()
 
 
-def open_dataset(path: str | os.PathLike, verify: bool = False) -> StoredDataset:
-    """Open and check a dataset folder; `verify=True` also checks every file's sha256.
+def _stat_key(file: Path) -> list[int]:
+    st = file.stat()
+    return [st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino]
 
-    Raises DatasetError naming what is wrong: no such folder, a leftover temporary folder of an
-    interrupted generation, no/unreadable manifest, a missing, short or damaged experiment file.
+
+def _read_verified(folder: Path, manifest_sha256: str) -> dict[str, dict]:
+    """The per-file records of .verified.json, or {} if it is missing, unreadable or was written
+    under another manifest."""
+    try:
+        rec = json.loads((folder / VERIFIED).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(rec, dict) or rec.get("format") != VERIFIED_FORMAT:
+        return {}
+    if rec.get("manifest_sha256") != manifest_sha256 or not isinstance(rec.get("files"), dict):
+        return {}
+    return rec["files"]
+
+
+def _write_verified(folder: Path, manifest_sha256: str, files: dict[str, dict]) -> None:
+    """Write .verified.json atomically (a unique temporary file, then os.replace); a folder that
+    cannot be written (read-only share) keeps no record: the next open verifies again."""
+    rec = {"format": VERIFIED_FORMAT, "manifest_sha256": manifest_sha256, "files": files}
+    part = folder / f"{VERIFIED}.{os.getpid()}.part"
+    try:
+        part.write_text(json.dumps(rec, indent=0, sort_keys=True), encoding="utf-8")
+        os.replace(part, folder / VERIFIED)
+    except OSError:
+        part.unlink(missing_ok=True)
+
+
+def _check_splits(mfile: Path, manifest: dict) -> None:
+    """The manifest's splits are exactly train/val/test and name only its experiments."""
+    splits = manifest["splits"]
+    found = list(splits) if isinstance(splits, dict) else []
+    if not isinstance(splits, dict) or set(found) != set(SPLITS):
+        missing = [s for s in SPLITS if s not in found]
+        unknown = [s for s in found if s not in SPLITS]
+        detail = "; ".join(
+            part
+            for part in (
+                f"missing {', '.join(missing)}" if missing else "",
+                f"unknown {', '.join(unknown)}" if unknown else "",
+            )
+            if part
+        )
+        raise DatasetError(
+            f"{mfile}: splits are {', '.join(found) or 'none'}, expected {', '.join(SPLITS)} ({detail}); "
+            f"fix the manifest or generate the dataset again"
+        )
+    ids = {e.get("id") for e in manifest["experiments"]}
+    for s in SPLITS:
+        stray = [i for i in splits[s] if i not in ids]
+        if stray:
+            raise DatasetError(
+                f"{mfile}: split {s} names experiment {stray[0]!r}, which the manifest's experiments lack"
+            )
+    for e in manifest["experiments"]:
+        if e.get("split") not in SPLITS:
+            raise DatasetError(
+                f"{mfile}: experiment {e.get('id')!r} has split {e.get('split')!r}, expected one of "
+                f"{', '.join(SPLITS)}"
+            )
+
+
+def open_dataset(path: str | os.PathLike, verify: bool | None = None) -> StoredDataset:
+    """Open and check a dataset folder.
+
+    verify: None (default) also checks the sha256 and values of every file that changed since it
+    was last verified (see the module docstring: a first open reads everything once); True re-reads
+    every file; False checks sizes only. Raises DatasetError naming what is wrong: no such folder,
+    a leftover temporary folder of an interrupted generation, no/unreadable manifest, splits other
+    than train/val/test, a missing, short or damaged experiment file, a value that is not finite or
+    outside the manifest's range.
     """
     path = Path(path)
     if TMP_MARK in path.name:
@@ -202,7 +363,8 @@ def open_dataset(path: str | os.PathLike, verify: bool = False) -> StoredDataset
     if not mfile.is_file():
         raise _damaged(path, f"{MANIFEST} is missing")
     try:
-        manifest = json.loads(mfile.read_text(encoding="utf-8"))
+        raw = mfile.read_bytes()
+        manifest = json.loads(raw.decode("utf-8"))
     except (OSError, ValueError) as e:
         raise _damaged(path, f"{MANIFEST} cannot be read ({e})") from None
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
@@ -215,6 +377,7 @@ def open_dataset(path: str | os.PathLike, verify: bool = False) -> StoredDataset
     for key in ("name", "hash", "kind", "sample_rate_hz", "channels", "splits", "experiments"):
         if key not in manifest:
             raise _damaged(path, f"{MANIFEST} has no {key!r}")
+    _check_splits(mfile, manifest)
     for e in manifest["experiments"]:
         file = path / e["file"]
         if not file.is_file():
@@ -223,8 +386,8 @@ def open_dataset(path: str | os.PathLike, verify: bool = False) -> StoredDataset
         if size != e["bytes"]:
             raise _damaged(path, f"{e['file']} has {size} bytes, the manifest says {e['bytes']}")
     ds = StoredDataset(path, manifest)
-    if verify:
-        ds.verify()
+    if verify is not False:
+        ds.verify(cached=verify is None, manifest_sha256=hashlib.sha256(raw).hexdigest())
     return ds
 
 
@@ -304,6 +467,11 @@ class DatasetWriter:
             f.flush()
             os.fsync(f.fileno())
         os.replace(part, self.tmp / MANIFEST)
+        # The sha256s were taken from the bytes as they were written: record them as verified, so the
+        # first open does not read the new dataset again (the rename below keeps inodes and ctimes).
+        files = {e["file"]: {"stat": _stat_key(self.tmp / e["file"]), "sha256": e["sha256"]}
+                 for e in self.experiments}
+        _write_verified(self.tmp, file_sha256(self.tmp / MANIFEST), files)
         try:
             os.rename(self.tmp, self.final)
         except OSError:
