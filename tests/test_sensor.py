@@ -16,10 +16,14 @@ from motorsweep.data.sensor import (
     STAGES,
     abc_to_dq,
     apply_sensors,
+    chain_sim_config,
     dq_to_abc,
+    log_duration_s,
+    measure,
     real_motor,
     references,
     simulate_plant,
+    to_log,
 )
 from motorsweep.data.store import DatasetConfigError
 from motorsweep.signals import CHANNELS
@@ -84,16 +88,32 @@ def test_every_stage_off_equals_the_clean_simulation_of_the_same_motor(tmp_path)
     motor = real_motor(cfg)
     nominal = sim.sim_config({}).motor
     assert motor.Rs != nominal.Rs and motor.J != nominal.J and motor.friction_coulomb > 0  # a different motor
-    sim_cfg = sim.sim_config(cfg.sim)
-    clean = sim.simulate(
-        sim_cfg,
+    clean = sim.simulate(  # instantaneous 4-kHz values, logged as 4-ms means
+        chain_sim_config(cfg),
         [ds.experiment(e)["seed"] for e in ds.experiment_ids()],
-        cfg.duration_s,
+        log_duration_s(cfg),
         motors=[motor, motor],
         references=[references(cfg, 0), references(cfg, 1)],
     )
     for k, e in enumerate(ds.experiment_ids()):
-        np.testing.assert_array_equal(ds.load(e), clean[k])
+        np.testing.assert_array_equal(ds.load(e), to_log(cfg, clean[k]).astype(np.float32))
+
+
+def test_the_log_holds_4ms_averages_like_the_simulators_datasets():
+    """The chain's samples are logged as the simulator logs: means over each 4-ms interval. The same
+    motor and references through the simulator's own averaging (trapezoid over its RK4 steps) give
+    nearly the same rows; instantaneous samples (logging.mode sample) differ where the signals move
+    (the start ramp, the load step: in steady state the dq signals of the nominal motor are flat)."""
+    cfg = only(motor={"enabled": False})
+    x, aux = _chain(cfg)
+    y = apply_sensors(cfg, x, aux, 0)
+    assert len(y) == len(x) // 16 == 1500
+    averaged = sim.simulate(sim.sim_config(cfg.sim), [0], 6.0, references=[references(cfg, 0)])[0]
+    sampled = to_log(only(motor={"enabled": False}, sim={"logging": {"mode": "sample"}}), x)
+    for ch in ("u_d", "u_q", "i_d", "i_q", "omega_r", "omega_s", "torque"):
+        d_avg = np.abs(y[:, C[ch]] - averaged[:, C[ch]]).max()
+        d_smp = np.abs(sampled[:, C[ch]] - averaged[:, C[ch]]).max()
+        assert d_avg < 0.1 * d_smp, (ch, d_avg, d_smp)
 
 
 def test_same_seed_same_bytes_and_split_by_experiment(tmp_path):
@@ -121,7 +141,7 @@ def test_quantisation_step_is_visible_in_the_phase_currents():
     cfg = only("current_adc")
     x, aux = _chain(cfg)
     abc = {}
-    y = apply_sensors(cfg, x, aux, 0, phase_currents=abc)
+    m = measure(cfg, x, aux, 0, phase_currents=abc)  # the measured 4-kHz samples
     q = 60.0 / 4096
     # the three phase currents sit on the ADC's grid ...
     steps = abc["abc"] / q
@@ -129,85 +149,94 @@ def test_quantisation_step_is_visible_in_the_phase_currents():
     assert len(np.unique(np.round(steps[:, 0]))) > 100  # many levels, all on the grid
     # ... and they are what the stored dq currents are made of: back in abc with the drive's angle they
     # return, less their zero-sequence part (the mean of the three quantisation errors, which dq drops)
-    back = dq_to_abc(y[:, C["i_d"]].astype(float), y[:, C["i_q"]].astype(float), aux[:, A_THETA])
-    np.testing.assert_allclose(back, abc["abc"] - abc["abc"].mean(axis=1, keepdims=True), atol=2e-5)
-    # and the quantisation error is within a step (dq is a rotation of abc: |error| <= q)
-    assert np.abs(y[:, C["i_d"]] - x[:, C["i_d"]]).max() <= q
-    assert not np.array_equal(y[:, C["i_d"]], x[:, C["i_d"]])
+    back = dq_to_abc(m[:, C["i_d"]], m[:, C["i_q"]], aux[:, A_THETA])
+    np.testing.assert_allclose(back, abc["abc"] - abc["abc"].mean(axis=1, keepdims=True), atol=1e-9)
+    # and the quantisation error is within a step (dq is a rotation of abc: |error| <= q) ...
+    assert np.abs(m[:, C["i_d"]] - x[:, C["i_d"]]).max() <= q + 1e-6
+    assert not np.array_equal(m[:, C["i_d"]], x[:, C["i_d"]])
+    # ... in the log too, where the mean of 16 samples' errors is smaller than one sample's
+    y, lx = apply_sensors(cfg, x, aux, 0), to_log(cfg, x)
+    np.testing.assert_allclose(y, to_log(cfg, m), atol=1e-5)
+    assert np.abs(y[:, C["i_d"]] - lx[:, C["i_d"]]).max() <= q
+    assert (y[:, C["i_d"]] - lx[:, C["i_d"]]).std() < 0.5 * (m[:, C["i_d"]] - x[:, C["i_d"]]).std()
 
 
 def test_offsets_show_up_as_ripple_at_the_stator_frequency():
     off = [0.3, -0.2, 0.05]
     cfg = only("current_sensors", sensors={"current_sensors": {"gains": [0, 0, 0], "offsets_a": off}})
     x, aux = _chain(cfg)
-    y = apply_sensors(cfg, x, aux, 0)
-    s = steady(x)
-    r = (y[s, C["i_d"]] - x[s, C["i_d"]]).astype(float)
+    y, lx = apply_sensors(cfg, x, aux, 0), to_log(cfg, x)
+    s = steady(y)
+    r = y[s, C["i_d"]] - lx[s, C["i_d"]]
     spec = np.abs(np.fft.rfft(r - r.mean()))
     f = np.fft.rfftfreq(len(r), 1 / 250.0)
-    f_s = x[s, C["omega_s"]].mean() / (2 * math.pi)
+    f_s = lx[s, C["omega_s"]].mean() / (2 * math.pi)
     assert abs(f[np.argmax(spec)] - f_s) <= 2 * (f[1] - f[0]), (f[np.argmax(spec)], f_s)
-    # amplitude: the offsets' space vector, rotating in dq
+    # amplitude: the offsets' space vector, rotating in dq, through the 4-ms mean (a sinc at f_s)
     o_al, o_be = abc_to_dq(np.array([off]), np.zeros(1))
-    amp = math.hypot(o_al[0], o_be[0])
+    amp = math.hypot(o_al[0], o_be[0]) * np.sinc(f_s * 0.004)
     assert r.std() == pytest.approx(amp / math.sqrt(2), rel=0.05)
 
 
 def test_gain_error_scales_amplitude():
     cfg = only("current_sensors", sensors={"current_sensors": {"gains": [0.05] * 3, "offsets_a": [0] * 3}})
     x, aux = _chain(cfg)
-    y = apply_sensors(cfg, x, aux, 0)
+    y, lx = apply_sensors(cfg, x, aux, 0), to_log(cfg, x)
     for ch in ("i_d", "i_q"):
-        np.testing.assert_allclose(y[:, C[ch]], 1.05 * x[:, C[ch]], rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(y[:, C[ch]], 1.05 * lx[:, C[ch]], rtol=1e-5, atol=1e-5)
 
 
 def test_current_noise_has_its_sigma_in_dq():
     cfg = only("current_noise", sensors={"current_noise": {"sigma_a": 0.2}})
     x, aux = _chain(cfg)
-    r = apply_sensors(cfg, x, aux, 0)[:, C["i_q"]] - x[:, C["i_q"]]
-    assert r.std() == pytest.approx(0.2 * math.sqrt(2 / 3), rel=0.06)  # amplitude-invariant Clarke
+    r = measure(cfg, x, aux, 0)[:, C["i_q"]] - x[:, C["i_q"]]
+    assert r.std() == pytest.approx(0.2 * math.sqrt(2 / 3), rel=0.02)  # amplitude-invariant Clarke
+    r_log = apply_sensors(cfg, x, aux, 0)[:, C["i_q"]] - to_log(cfg, x)[:, C["i_q"]]
+    assert r_log.std() == pytest.approx(0.2 * math.sqrt(2 / 3) / 4, rel=0.06)  # a mean of 16 samples
 
 
 def test_speed_encoder_quantises_the_speed():
     cfg = only("speed_encoder", sensors={"speed_encoder": {"noise_rad_s": 0.0, "counts_per_rev": 1024}})
     x, aux = _chain(cfg)
     w = apply_sensors(cfg, x, aux, 0)[:, C["omega_r"]].astype(float)
-    step = 2 * math.pi / 1024 * 250.0 * 2  # one count per 4 ms, electrical (2 pole pairs)
+    step = 2 * math.pi / 1024 * 250.0 * 2  # the mean of 16 count differences: counts per 4 ms (2 pole pairs)
     k = w[1:] / step
     assert np.abs(k - np.round(k)).max() < 1e-3 and len(np.unique(np.round(k))) >= 2
-    s = steady(x)
-    assert w[s].mean() == pytest.approx(x[s, C["omega_r"]].mean(), abs=step / 20)
+    s = steady(w)
+    assert w[s].mean() == pytest.approx(to_log(cfg, x)[s, C["omega_r"]].mean(), abs=step / 20)
 
 
 def test_torque_estimate_uses_the_nominal_model_and_meter_has_offset():
     cfg = only("torque", motor={"enabled": False})
     x, aux = _chain(cfg)
-    s = steady(x)
+    lx = to_log(cfg, x)
+    s = steady(lx)
     est = apply_sensors(cfg, x, aux, 0)[:, C["torque"]]
-    assert est[s].mean() == pytest.approx(x[s, C["torque"]].mean(), abs=0.25)  # nominal motor: close
+    assert est[s].mean() == pytest.approx(lx[s, C["torque"]].mean(), abs=0.25)  # nominal motor: close
     mismatched = only("torque")
     xm, auxm = _chain(mismatched)
     est_m = apply_sensors(mismatched, xm, auxm, 0)[:, C["torque"]]
-    assert abs(est_m[s].mean() - xm[s, C["torque"]].mean()) > 0.5  # the drive's model is off
+    true_m = to_log(mismatched, xm)[s, C["torque"]].mean()
+    assert abs(est_m[s].mean() - true_m) > 0.5  # the drive's model is off
     meter = only(
         "torque", sensors={"torque": {"source": "meter", "meter_offset_nm": 0.7, "meter_noise_nm": 0.0}}
     )
     tm = apply_sensors(meter, x, aux, 0)[:, C["torque"]]
-    assert (tm[s] - x[s, C["torque"]]).mean() == pytest.approx(0.7, abs=0.05)
+    assert (tm[s] - lx[s, C["torque"]]).mean() == pytest.approx(0.7, abs=0.05)
 
 
 def test_spikes_are_sparse_and_bounded():
     amp = {"i_d": 4.0, "i_q": 4.0, "omega_r": 20.0, "torque": 8.0}
     cfg = only("spikes", sensors={"spikes": {"probability": 0.01, "amplitude": amp}})
     x, aux = _chain(cfg)
-    y = apply_sensors(cfg, x, aux, 0)
+    y, lx = apply_sensors(cfg, x, aux, 0), to_log(cfg, x).astype(np.float32)
     for ch in CHANNELS:
-        d = (y[:, C[ch]] - x[:, C[ch]]).astype(float)
+        d = (y[:, C[ch]] - lx[:, C[ch]]).astype(float)
         hit = d != 0
         if ch not in amp:
             assert not hit.any(), ch
             continue
-        assert 3 <= hit.sum() <= 35, (ch, hit.sum())  # 1500 samples x 1 %
+        assert 3 <= hit.sum() <= 35, (ch, hit.sum())  # 1500 logged rows x 1 %
         assert np.abs(d).max() <= amp[ch] * (1 + 1e-5)
 
 
@@ -225,7 +254,7 @@ def test_thermal_model_raises_resistance_under_load_and_chains_the_session():
     np.testing.assert_allclose(aux[0, :, A_RR], m.Rr * f, rtol=1e-12)
     # the drive has to push more voltage through a hotter stator: the logged command changes
     cold, _ = simulate_plant(only(n_experiments=1, duration_s=20.0, operating={"load_levels": [1.0]}))
-    s = slice(-250, None)
+    s = slice(-4000, None)  # the last second at 4 kHz
     assert np.abs(out[0, s, C["u_d"]].mean() - cold[0, s, C["u_d"]].mean()) > 1.0
 
 

@@ -1,7 +1,8 @@
 # The sensor-domain surrogate (SPEC section 3): one fixed "real" motor, 10 operating conditions x 120 s,
 # the measurement chain of a test bench. Stages in their fixed order (motorsweep/data/sensor.py):
 # motor, thermal, dead_time (in the plant) -> current_sensors, current_noise, current_adc,
-# speed_encoder, torque, spikes (on the logged samples). Switch one off: dataset.sensors.spikes.enabled=false
+# speed_encoder, torque (on the drive's 4-kHz samples), then the log (4-ms means), then spikes (on the
+# logged rows). Switch one off: dataset.sensors.spikes.enabled=false
 name: sensor
 kind: sensor
 seed: 0
@@ -42,5 +43,5 @@ sensors:
   torque: {enabled: true, source: estimate, meter_bandwidth_hz: 50.0, meter_offset_nm: 0.2, meter_noise_nm: 0.1}
   spikes: {enabled: true, probability: 2.0e-4, amplitude: {i_d: 4.0, i_q: 4.0, omega_r: 20.0, torque: 8.0}}
 sim:                       # overrides of motorsweep.sim's SimConfig
-  logging: {mode: sample}  # instantaneous samples: the sensor chain acts on them
+  logging: {mode: average}  # 4-ms means of the chain's 4-kHz samples, as the simulator logs (sample: the last one)
   load: {clip_fraction: 0.9}

@@ -21,8 +21,9 @@ from 10 to 68 Hz (electrical), load plateaus 0 to 120 % of Tn in a seeded order 
 above ``constant_power_above_hz``); ``n_sweeps`` experiments sweep the speed 10 -> 68 -> 10 Hz under
 the same kind of load plateaus. 10 x 120 s = 1200 s by default.
 
-**The measurement chain** (``sensors``, applied to the logged samples in this fixed order; each stage
-has ``enabled`` and its own parameters):
+**The measurement chain** (``sensors``, applied in this fixed order to the drive's instantaneous values at
+its control rate, 4 kHz, as the physical sensors see them; each stage has ``enabled`` and its own
+parameters; the noise parameters are per 4-kHz sample):
   4. ``current_sensors``: gain error and offset per phase (a, b, c), drawn once (the bench's sensors):
      dq -> abc with the drive's frame angle, i_x' = (1 + g_x) i_x + o_x. Offsets show up in dq as a
      ripple at the stator frequency, unequal gains at twice it.
@@ -30,18 +31,24 @@ has ``enabled`` and its own parameters):
   6. ``current_adc``: quantisation, ``bits`` over +-``range_a`` (12 bit, +-30 A: 60/4096 A steps),
      clipped to the range; then abc -> dq with the same angle (the three phases' common part, their
      zero sequence, does not exist in dq and is dropped there, as in a drive).
-  7. ``speed_encoder``: an incremental encoder of ``counts_per_rev`` counts; the logged speed is the
-     count difference over one 4 ms sample (the position integrated from the simulated speed by the
-     trapezoid rule), plus white noise, electrical rad/s.
+  7. ``speed_encoder``: an incremental encoder of ``counts_per_rev`` counts; the measured speed is the
+     count difference over one 250 us control period (the position integrated from the simulated speed
+     by the trapezoid rule), plus white noise, electrical rad/s; its 4-ms average is the count
+     difference over the 4 ms.
   8. ``torque``: ``estimate`` = the drive's estimate with the nominal model, 1.5 np (Lm/Lr) psi_est
      i_q, psi_est the nominal rotor-flux model run on the measured i_d (what a drive logs); or
      ``meter`` = the air-gap torque through a first-order low-pass, plus offset and noise.
-  9. ``spikes``: sparse outliers: each sample of each listed channel is hit with ``probability``, by a
-     value uniform in +-its amplitude (so bounded).
-The angle: the drive's frame angle at the logged instant (the simulator's aux output). The dataset logs
-instantaneous samples (``sim.logging.mode: sample``, as a logger reading the drive's variables does),
-so the chain acts where the physical sensors do: on instantaneous values; with ``mode: average`` the
-chain would act on 4 ms averages at the interval's middle angle (an approximation).
+
+**The log**: like the simulator's datasets, every channel is stored as its average over each 4-ms
+interval (``sim.logging.mode: average``, the default): the mean of the interval's 16 measured 4-kHz
+samples, as a drive's logger averaging its control-rate values does. So simulated and sensor data
+differ by the motor and the chain, not by how they are logged. ``sim.logging.mode: sample`` stores the
+last measured sample of each interval instead (instantaneous values, as a logger reading the drive's
+variables every 4 ms would; the encoder's speed is then its count difference over one control period).
+  9. ``spikes`` (on the log): sparse outliers: each logged row of each listed channel is hit with
+     ``probability``, by a value uniform in +-its amplitude (so bounded): glitches of the logged
+     values, which averaging does not smooth.
+The angle: the drive's frame angle at each 4-kHz sample instant (the simulator's aux output).
 The drive's own loops use the true currents and speed: the sensor errors are in the logged data only.
 
 Splits: the paper's 20 % fine-tune (stored as ``train``) / 80 % test by experiment; ``val`` is the last
@@ -64,7 +71,7 @@ from motorsweep.data.store import DatasetConfigError, DatasetError
 from motorsweep.signals import CHANNELS, SAMPLE_RATE_HZ
 
 # Bump whenever this module's numbers change for the same config (datasets hash it, like SIM_VERSION).
-SENSOR_VERSION = "1.0.0"
+SENSOR_VERSION = "2.0.0"  # 2: the chain at 4 kHz, logged as 4-ms averages (1: on 250-Hz samples)
 
 I_D, I_Q, OMEGA_R, OMEGA_S, TORQUE = (
     CHANNELS.index(c) for c in ("i_d", "i_q", "omega_r", "omega_s", "torque")
@@ -208,9 +215,9 @@ STAGES = (
 
 
 def _default_sim() -> dict[str, Any]:
-    # instantaneous samples (see the module docstring); a load clip below the drive's nominal limit
-    # keeps an overhauling load from taking over a plant weaker than the drive believes
-    return {"logging": {"mode": "sample"}, "load": {"clip_fraction": 0.9}}
+    # a load clip below the drive's nominal limit keeps an overhauling load from taking over a plant
+    # weaker than the drive believes
+    return {"load": {"clip_fraction": 0.9}}
 
 
 @dataclass
@@ -236,10 +243,41 @@ def _sim():
 
 
 def sim_config(cfg: SensorDatasetConfig):
+    """The simulator config as the dataset states it (its logging: the stored rate and mode)."""
     try:
         return _sim().sim_config(cfg.sim or None)
     except ValueError as e:
         raise DatasetConfigError(f"dataset.sim: {str(e).splitlines()[0]}") from None
+
+
+def chain_sim_config(cfg: SensorDatasetConfig):
+    """The simulator config the plant runs with: instantaneous samples at the control rate (4 kHz),
+    where the measurement chain acts; to_log() then makes the stored rate of sim_config(cfg)."""
+    sc = sim_config(cfg)
+    fast = dataclasses.replace(sc.logging, rate_hz=float(sc.controller.control_hz), mode="sample")
+    return dataclasses.replace(sc, logging=fast)
+
+
+def per_log(cfg: SensorDatasetConfig) -> int:
+    """Control periods (measured samples) per logged row: 16 at 4 kHz and 250 Hz."""
+    sc = sim_config(cfg)
+    return round(sc.controller.control_hz / sc.logging.rate_hz)
+
+
+def log_duration_s(cfg: SensorDatasetConfig) -> float:
+    """The experiment's length as logged: duration_s rounded to whole log intervals, s."""
+    sc = sim_config(cfg)
+    return _sim().n_samples(sc, float(cfg.duration_s)) / sc.logging.rate_hz
+
+
+def to_log(cfg: SensorDatasetConfig, y: np.ndarray) -> np.ndarray:
+    """Control-rate values (per_log(cfg) * T, C) -> the stored rate (T, C), float64: the mean of each
+    interval's samples (logging.mode average) or its last sample (sample)."""
+    k = per_log(cfg)
+    y = np.asarray(y, dtype=np.float64)
+    if sim_config(cfg).logging.mode == "sample":
+        return y[k - 1 :: k].copy()
+    return y.reshape(len(y) // k, k, y.shape[1]).mean(axis=1)
 
 
 def validate(cfg: SensorDatasetConfig) -> None:
@@ -330,7 +368,7 @@ def _effects(cfg: SensorDatasetConfig, temp_start_c: float):
 
 def references(cfg: SensorDatasetConfig, index: int):
     """Knots (t_speed, speed, t_load, load) of experiment `index` (s, electrical rad/s, s, N*m)."""
-    op, dur = cfg.operating, float(cfg.duration_s)
+    op, dur = cfg.operating, log_duration_s(cfg)
     t_nom = sim_config(cfg).motor.T_nom
     r = _rng(cfg, 2, index)
     n_hold = cfg.n_experiments - op.n_sweeps
@@ -371,20 +409,22 @@ def references(cfg: SensorDatasetConfig, index: int):
 
 
 def simulate_plant(cfg: SensorDatasetConfig, indices: list[int] | None = None):
-    """The clean logged data of the real motor with its plant effects.
+    """The real motor with its plant effects: instantaneous values at the control rate (4 kHz).
 
-    Returns (out float32 (n, T, len(CHANNELS)), aux float64 (n, T, N_AUX): frame angle rad, winding
-    temperature degC, Rs, Rr ohm). With thermal chaining the experiments run one after the other.
+    Returns (out float32 (n, T4, len(CHANNELS)), aux float64 (n, T4, N_AUX): frame angle rad, winding
+    temperature degC, Rs, Rr ohm), T4 = per_log(cfg) x the logged rows. With thermal chaining the
+    experiments run one after the other.
     """
     sim = _sim()
     from motorsweep.sim import kernel
 
     indices = list(range(cfg.n_experiments)) if indices is None else list(indices)
-    sim_cfg = sim_config(cfg)
+    sim_cfg = chain_sim_config(cfg)
+    duration = log_duration_s(cfg)
     motor = real_motor(cfg)
     refs = [references(cfg, i) for i in indices]
     seeds = [_seed(cfg, i) for i in indices]
-    n, t = len(indices), sim.n_samples(sim_cfg, float(cfg.duration_s))
+    n, t = len(indices), sim.n_samples(sim_cfg, duration)
     out = np.empty((n, t, len(CHANNELS)), dtype=np.float32)
     aux = np.empty((n, t, kernel.N_AUX))
     if cfg.thermal.enabled and cfg.thermal.chain:
@@ -393,7 +433,7 @@ def simulate_plant(cfg: SensorDatasetConfig, indices: list[int] | None = None):
             out[j] = sim.simulate(
                 sim_cfg,
                 seeds[j : j + 1],
-                float(cfg.duration_s),
+                duration,
                 motors=[motor],
                 references=refs[j : j + 1],
                 effects=[_effects(cfg, temp)],
@@ -404,7 +444,7 @@ def simulate_plant(cfg: SensorDatasetConfig, indices: list[int] | None = None):
         out[:] = sim.simulate(
             sim_cfg,
             seeds,
-            float(cfg.duration_s),
+            duration,
             motors=[motor] * n,
             references=refs,
             effects=[_effects(cfg, cfg.thermal.temp_start_c)] * n,
@@ -452,37 +492,45 @@ def sensor_errors(cfg: SensorDatasetConfig) -> tuple[np.ndarray, np.ndarray]:
     return gains, offsets
 
 
-def measurement_angle(x: np.ndarray, theta_end: np.ndarray, mode: str, rate_hz: float) -> np.ndarray:
-    """The frame angle (rad, (T,)) of each logged row: the sample instant, or the middle of an
-    averaged interval (x: the log (T, C), theta_end: the angle at each interval's end)."""
-    if mode == "sample":
-        return theta_end
-    return theta_end - 0.5 * x[:, OMEGA_S].astype(np.float64) / rate_hz
+def _noise(cfg: SensorDatasetConfig, index: int, stage: int) -> np.random.Generator:
+    # one stream per stage and experiment: switching a stage off leaves the others' draws as they were
+    return np.random.default_rng([int(cfg.seed), 0x5E45, 4, index, stage])
 
 
 def apply_sensors(
     cfg: SensorDatasetConfig, x: np.ndarray, aux: np.ndarray, index: int, phase_currents: dict | None = None
 ) -> np.ndarray:
-    """The measurement chain (stages 4 to 9) on one experiment's clean log.
+    """The measurement chain and the log of one experiment: measure() at the control rate, to_log(),
+    then the spikes (stage 9) on the logged rows.
 
-    x: float32 (T, len(CHANNELS)) as simulated; aux: float64 (T, N_AUX) from the simulator.
-    Returns float32 (T, len(CHANNELS)); every stage off -> x unchanged. `phase_currents`, if a dict,
-    receives "abc" (T, 3): the phase currents after the ADC (for tests and plots).
+    x: float32 (T4, len(CHANNELS)), aux: float64 (T4, N_AUX), as simulate_plant gives them. Returns
+    float32 (T4 / per_log(cfg), len(CHANNELS)); every stage off -> to_log(cfg, x).
+    """
+    return add_spikes(cfg, to_log(cfg, measure(cfg, x, aux, index, phase_currents)), index).astype(np.float32)
+
+
+def measure(
+    cfg: SensorDatasetConfig, x: np.ndarray, aux: np.ndarray, index: int, phase_currents: dict | None = None
+) -> np.ndarray:
+    """Stages 4 to 8 on one experiment's instantaneous control-rate values.
+
+    x: (T4, len(CHANNELS)) as simulated; aux: float64 (T4, N_AUX). Returns float64 (T4, len(CHANNELS));
+    every stage off -> x unchanged. `phase_currents`, if a dict, receives "abc" (T4, 3): the phase
+    currents after the ADC (for tests and plots).
     """
     from scipy.signal import lfilter  # (scipy.signal is slow to import: only when data is made)
 
     from motorsweep.sim import kernel
 
     st = cfg.sensors
-    sc = sim_config(cfg)
+    sc = chain_sim_config(cfg)
     dt = 1.0 / sc.logging.rate_hz
 
     def noise(stage: int) -> np.random.Generator:
-        # one stream per stage and experiment: switching a stage off leaves the others' draws as they were
-        return np.random.default_rng([int(cfg.seed), 0x5E45, 4, index, stage])
+        return _noise(cfg, index, stage)
 
-    y = x.astype(np.float64)
-    theta = measurement_angle(x, aux[:, kernel.A_THETA], sc.logging.mode, sc.logging.rate_hz)
+    y = np.array(x, dtype=np.float64)
+    theta = aux[:, kernel.A_THETA]
 
     if st.current_sensors.enabled or st.current_noise.enabled or st.current_adc.enabled:
         i_abc = dq_to_abc(y[:, I_D], y[:, I_Q], theta)
@@ -520,20 +568,25 @@ def apply_sensors(
             a = 1.0 - math.exp(-2.0 * math.pi * tq.meter_bandwidth_hz * dt)
             t_f = lfilter([a], [1.0, a - 1.0], y[:, TORQUE], zi=[(1.0 - a) * y[0, TORQUE]])[0]
             y[:, TORQUE] = t_f + tq.meter_offset_nm + noise(8).normal(0.0, tq.meter_noise_nm, len(y))
+    return y
 
-    if st.spikes.enabled:  # 9
-        sp, rng = st.spikes, noise(9)
-        for ch, amp in sorted(sp.amplitude.items()):
-            hit = rng.random(len(y)) < sp.probability
-            y[hit, CHANNELS.index(ch)] += rng.uniform(-amp, amp, int(hit.sum()))
-    return y.astype(np.float32)
+
+def add_spikes(cfg: SensorDatasetConfig, log: np.ndarray, index: int) -> np.ndarray:
+    """Stage 9 on the logged rows (T, len(CHANNELS)), float64 in and out (a copy if any hit)."""
+    sp = cfg.sensors.spikes
+    if not sp.enabled:
+        return log
+    y, rng = log.copy(), _noise(cfg, index, 9)
+    for ch, amp in sorted(sp.amplitude.items()):
+        hit = rng.random(len(y)) < sp.probability
+        y[hit, CHANNELS.index(ch)] += rng.uniform(-amp, amp, int(hit.sum()))
+    return y
 
 
 def torque_estimate(motor, psi_ref: float, i_d: np.ndarray, i_q: np.ndarray, dt: float) -> np.ndarray:
     """The drive's torque estimate with the nominal `motor`, N*m (T,): 1.5 np (Lm/Lr) psi_est i_q, with
     psi_est the rotor-flux model tau_r psi' = Lm i_d - psi run on the measured i_d (A, (T,)) every
-    dt seconds, from psi_ref (Wb; the drive starts magnetised). tau_r ~ 0.18 s >> 4 ms, so the logged
-    rate follows the drive's 4 kHz model closely."""
+    dt seconds (the control period, as in the drive), from psi_ref (Wb; the drive starts magnetised)."""
     from scipy.signal import lfilter
 
     a = 1.0 - math.exp(-dt * motor.Rr / motor.Lr)
