@@ -18,7 +18,7 @@ from omegaconf import OmegaConf
 
 from motorsweep import STARTED_AT, __version__, tracking
 from motorsweep.config import EvalConfig, TrainerConfig, config_hash, targets_of
-from motorsweep.data import Normaliser, WindowDataset, ensure_dataset, normalised_arrays
+from motorsweep.data import Normaliser, StoredDataset, WindowDataset, ensure_dataset, normalised_arrays
 from motorsweep.locks import file_lock, lock_path
 from motorsweep.losses import make_loss
 from motorsweep.models import build_model, family, min_window
@@ -139,7 +139,7 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
         return _run_job(cfg, ds, chash, sweep_dir, log)
 
 
-def _run_job(cfg: dict, ds, chash: str, sweep_dir: str | None, log) -> dict:
+def _run_job(cfg: dict, ds: StoredDataset, chash: str, sweep_dir: str | None, log) -> dict:
     """run_job's work once the dataset `ds` is open and the lock on `chash` is held."""
     tcfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainerConfig), cfg["trainer"]))
     ecfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(EvalConfig), cfg["eval"]))
