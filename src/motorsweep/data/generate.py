@@ -29,6 +29,7 @@ from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 
 from motorsweep import paths
 from motorsweep.data import recordings, sensor
+from motorsweep.data.seeds import experiment_seed
 from motorsweep.data.store import (
     FORMAT,
     FORMAT_VERSION,
@@ -121,15 +122,7 @@ def load_dataset_config(name: str, overrides: Mapping | None = None, conf_dir: P
 
 
 # ---------------------------------------------------------------------------------------------------
-# Seeds, splits, hash
-
-
-def experiment_seed(dataset_seed: int, index: int) -> int:
-    """Seed of experiment `index`: independent streams per (dataset seed, index), 32-bit.
-
-    Adding experiments to a dataset keeps the seeds of the existing ones.
-    """
-    return int(np.random.SeedSequence([int(dataset_seed), int(index)]).generate_state(1)[0])
+# Splits, hash (experiment seeds: seeds.py)
 
 
 def assign_splits(n: int, fractions: SplitFractions, seed: int) -> list[str]:
@@ -394,14 +387,15 @@ def ensure_dataset(
     root: str | Path | None = None,
     progress: bool = True,
     *,
-    verify: bool = False,
+    verify: bool | None = None,
     force: bool = False,
 ) -> StoredDataset:
     """The dataset for `dataset_cfg`, generated under `<root>/data/` if it does not exist yet.
 
     dataset_cfg: a mapping (e.g. the Hydra `dataset` node), a SimDatasetConfig, or the name of a
     conf/dataset/ config. root: the output root (default motorsweep.paths.home()).
-    verify: also check every file's sha256. force: delete an existing (e.g. damaged) copy and
+    verify: as open_dataset's (None: the sha256s of files changed since their last verification;
+    True: of every file; False: sizes only). force: delete an existing (e.g. damaged) copy and
     generate it again. A damaged existing copy without force raises DatasetError naming it and
     saying what to do.
     """

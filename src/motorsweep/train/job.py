@@ -22,6 +22,7 @@ from omegaconf import OmegaConf
 from motorsweep import STARTED_AT, __version__, tracking
 from motorsweep.config import EvalConfig, TrainerConfig, config_hash, run_settings, settings_key, targets_of
 from motorsweep.data import Normaliser, StoredDataset, WindowDataset, ensure_dataset, normalised_arrays
+from motorsweep.locks import file_lock, lock_path
 from motorsweep.losses import make_loss
 from motorsweep.models import build_model, family, min_window
 from motorsweep.signals import INPUTS, channel_index
@@ -171,7 +172,13 @@ def prepare(cfg: dict) -> Job:
     precision = precision_name(device, tcfg.amp) if cfg["mode"] == "train" else "fp32"
     init_run = resolve_init_from(cfg)
     ds = ensure_dataset(cfg["dataset"])
-    identity = {"init_from": init_run, "device": device.type, "precision": precision}
+    # the dataset's content digest: a regenerated dataset with other bytes is a new run
+    identity = {
+        "init_from": init_run,
+        "device": device.type,
+        "precision": precision,
+        "dataset_digest": ds.content_digest,
+    }
     return Job(
         cfg,
         tcfg,
@@ -238,6 +245,7 @@ def run_tags(job: Job, weights_precision: str) -> dict[str, str]:
         "motorsweep.version": __version__,
         "motorsweep.mode": cfg["mode"],
         "motorsweep.dataset_path": str(job.dataset.path),
+        "motorsweep.dataset_digest": job.dataset.content_digest,
         tracking.DEVICE_TAG: job.device.type,
         tracking.PRECISION_TAG: weights_precision,
         tracking.SETTINGS_TAG: json.dumps(settings, sort_keys=True, default=str),
@@ -381,10 +389,19 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
 
     cfg: the resolved run configuration (see motorsweep.config.RunConfig). Returns
     {"status": "finished" | "skipped" | "failed" | "not_applicable", "run_id", "metrics", "reason"}.
+    The dataset is opened (checksums and values verified) before anything is logged. One configuration
+    hash runs in one process at a time: another process waits, then finds the finished run and skips.
     """
     if (done := not_applicable(cfg, log)) is not None:
         return done
     job = prepare(cfg)
+    with file_lock(lock_path(job.config_hash), waiting=log):
+        return run_prepared(job, sweep_dir, log)
+
+
+def run_prepared(job: Job, sweep_dir: str | None = None, log=print) -> dict:
+    """run_job once the job is prepared and its lock held: skip, or set up, train, save and evaluate."""
+    cfg = job.cfg
     if (done := resume_or_skip(job, log)) is not None:
         return done
     model, normaliser, weights_precision = setup(job)
