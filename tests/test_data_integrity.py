@@ -135,12 +135,10 @@ print("RESULT", json.dumps({"status": out["status"], "run_id": out["run_id"]}), 
 
 
 def test_one_configuration_started_twice_at_once_trains_once(own_home, store, tmp_path):
-    from motorsweep.config import config_hash
-    from motorsweep.data import open_dataset
+    from motorsweep.train.job import prepare
 
     cfg = compose_run([*FAST, f"mlflow.tracking_uri={store}"])
-    digest = open_dataset(tiny_folder(own_home)).content_digest
-    lock = lock_path(config_hash({**cfg, "dataset_digest": digest}), own_home)
+    lock = lock_path(prepare(cfg).config_hash, own_home)  # the identity run_job locks on
     env = dict(os.environ, MOTORSWEEP_HOME=str(own_home), PYTHONUNBUFFERED="1")
     logs = [tmp_path / f"job{k}.log" for k in range(2)]
     with file_lock(lock):  # hold the job's lock: both processes must reach it and wait
