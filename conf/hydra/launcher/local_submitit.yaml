@@ -2,6 +2,7 @@
 defaults:
   - submitit_local
   - _self_
+_target_: hydra_plugins.motorsweep_launcher.launcher.MotorsweepLocalLauncher
 timeout_min: 60
 cpus_per_task: 1
 gpus_per_node: 0

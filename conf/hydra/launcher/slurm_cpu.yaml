@@ -1,0 +1,9 @@
+# A SLURM partition without GPUs (the CPU scale of the study, or CPU-only clusters): as `slurm`, with
+# no GPU, 4 CPUs and 8 GB per job and 1 h by default (the same MOTORSWEEP_SLURM_* variables override).
+defaults:
+  - slurm
+  - _self_
+timeout_min: ${oc.decode:${oc.env:MOTORSWEEP_SLURM_TIME_MIN,60}}
+gpus_per_node: null
+cpus_per_task: ${oc.decode:${oc.env:MOTORSWEEP_SLURM_CPUS,4}}
+mem_gb: ${oc.decode:${oc.env:MOTORSWEEP_SLURM_MEM_GB,8}}

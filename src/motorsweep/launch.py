@@ -1,0 +1,73 @@
+"""What sweeps on a cluster need from motorsweep, on both sides of the submission.
+
+- `needs_submission(cfg)`, for the launcher: a job whose configuration already has a finished run (or
+  whose window its model does not accept) would start, find that out and return; on a cluster that
+  costs a queue wait and an allocation each, so the launcher leaves such jobs out. The same checks as
+  `run_job`'s.
+- `fail_on_sigterm()`, for the job: SIGTERM (scancel, a time limit, preemption) becomes an exception,
+  so the job's run ends FAILED with the reason instead of staying RUNNING.
+- `sacct_works()`: whether job states can come from SLURM's accounting (else the launcher uses squeue).
+
+The Hydra plugin `hydra_plugins.motorsweep_launcher` and `motorsweep.__main__` call these.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import threading
+from collections.abc import Mapping
+from typing import Any
+
+
+def needs_submission(cfg: Mapping[str, Any]) -> tuple[bool, str]:
+    """(submit?, why) for one job. cfg: the job's resolved run configuration (motorsweep.config.resolved).
+
+    Not submitted: a window its model does not accept in a sweep that skips those
+    (`skip_unsupported_window`), and a configuration with a FINISHED run in its store (unless
+    `force`). On the way, runs of that configuration left RUNNING by a dead process are marked FAILED
+    (`tracking.previous_runs`), exactly as the job itself would."""
+    from motorsweep import tracking
+    from motorsweep.config import config_hash
+    from motorsweep.models import min_window
+
+    name = f"{cfg['model']['name']}-w{cfg['window']}-{cfg['target']}-s{cfg['seed']}"
+    smallest = min_window(cfg["model"])
+    if cfg.get("skip_unsupported_window") and cfg["window"] < smallest:
+        return False, f"{name}: not applicable ({cfg['model']['name']} needs window >= {smallest})"
+    if cfg.get("force"):
+        return True, f"{name}: force=true"
+    tracking.configure(cfg["mlflow"]["tracking_uri"])
+    experiment_id = tracking.ensure_experiment(cfg["mlflow"]["experiment"])
+    previous = tracking.previous_runs(experiment_id, config_hash(dict(cfg)))
+    if previous is not None:
+        return False, f"{name}: finished run {previous.info.run_id}"
+    return True, f"{name}: no finished run"
+
+
+class Terminated(Exception):
+    """SIGTERM reached a job: raised where the job is, so its MLflow run ends FAILED with the reason."""
+
+
+def fail_on_sigterm() -> None:
+    """From now on SIGTERM raises `Terminated` in the main thread (no-op when called from another).
+
+    Without it the process dies with its run left RUNNING until a rerun on the same host, or a
+    heartbeat timeout on another, marks it stale. submitit ignores SIGTERM in its jobs (and waits for
+    SLURM's SIGKILL), so this must be called inside the task, after submitit has set its handlers."""
+    def handler(signum, frame):
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM ends the process outright
+        raise Terminated("SIGTERM: the job was cancelled, ran out of time or was preempted")
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, handler)
+
+
+def sacct_works() -> bool:
+    """Whether `sacct` answers (it fails with 'accounting storage is disabled' without slurmdbd)."""
+    try:
+        proc = subprocess.run(["sacct", "-n", "-X", "-o", "JobID", "-j", "1"], capture_output=True,
+                              timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return proc.returncode == 0
