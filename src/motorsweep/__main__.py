@@ -12,6 +12,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from motorsweep import config, paths
+from motorsweep.launch import fail_on_sigterm
 
 config.register()
 
@@ -20,6 +21,7 @@ config.register()
 def main(cfg: DictConfig) -> dict:
     from motorsweep.train.job import run_job
 
+    fail_on_sigterm()  # a cancelled job's run ends FAILED, not RUNNING
     hc = HydraConfig.get()
     sweep_dir = hc.sweep.dir if hc.mode.name == "MULTIRUN" else None
     return run_job(config.resolved(cfg), sweep_dir=sweep_dir)
