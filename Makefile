@@ -14,7 +14,7 @@ SCALE_ARGS := scale=$(SCALE)
 SWEEPS := benchmarks encdec loss finetune
 
 .DEFAULT_GOAL := help
-.PHONY: help install demo test test-slow test-all bench data plot ui sweep sweeps tables reproduce lint clean
+.PHONY: help install demo test test-slow test-all test-cluster cluster-stop bench data plot ui sweep sweeps tables reproduce lint clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -41,8 +41,25 @@ test: install ## the default test suite (under 10 minutes on 2 cores)
 test-slow: install ## the long tests only (marked slow)
 	$(PY) -m pytest -q -m slow $(ARGS)
 
-test-all: install ## every test, slow ones included
-	$(PY) -m pytest -q -m "slow or not slow" $(ARGS)
+test-all: install ## every test, slow ones included (not the cluster ones: make test-cluster)
+	$(PY) -m pytest -q -m "not cluster" $(ARGS)
+
+$(VENV)/.installed-cluster: $(VENV)/.installed
+	$(PY) -m pip install --quiet -e ".[$(EXTRAS),cluster]"
+	touch $@
+
+# As root: starts a one-node SLURM and an MLflow server on PostgreSQL (installing the Debian packages if
+# missing) with their state under CLUSTER_DIR, runs sweeps on them, stops them. Skipped, saying why,
+# without root or apt-get.
+CLUSTER_DIR ?= /tmp/motorsweep-test-cluster
+test-cluster: $(VENV)/.installed-cluster ## sweeps on a real one-node SLURM logging to an MLflow server on PostgreSQL (root)
+	@start=$$(date +%s); status=0; \
+	MOTORSWEEP_CLUSTER_TEST_DIR=$(CLUSTER_DIR) $(PY) -m pytest -q -m cluster tests/test_cluster.py $(ARGS) \
+	  || status=$$?; echo "test-cluster: $$(( $$(date +%s) - start )) s"; exit $$status
+
+cluster-stop: ## stop the scheduler and servers make test-cluster started (if its pytest was killed)
+	-MOTORSWEEP_TRACKING_DIR=$(CLUSTER_DIR)/tracking scripts/tracking-server.sh stop
+	-MOTORSWEEP_SLURM_DIR=$(CLUSTER_DIR)/slurm scripts/slurm-local.sh stop
 
 bench: install ## print speed and memory figures (simulator, data loader, models, tracking)
 	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

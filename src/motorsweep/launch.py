@@ -5,7 +5,7 @@
   costs a queue wait and an allocation each, so the launcher leaves such jobs out. The same checks as
   `run_job`'s.
 - `fail_on_sigterm()`, for the job: SIGTERM (scancel, a time limit, preemption) becomes an exception,
-  so the job's run ends FAILED with the reason instead of staying RUNNING.
+  so the job's run ends KILLED with the reason instead of staying RUNNING.
 - `sacct_works()`: whether job states can come from SLURM's accounting (else the launcher uses squeue).
 
 The Hydra plugin `hydra_plugins.motorsweep_launcher` and `motorsweep.__main__` call these.
@@ -45,8 +45,10 @@ def needs_submission(cfg: Mapping[str, Any]) -> tuple[bool, str]:
     return True, f"{name}: no finished run"
 
 
-class Terminated(Exception):
-    """SIGTERM reached a job: raised where the job is, so its MLflow run ends FAILED with the reason."""
+class Terminated(BaseException):
+    """SIGTERM reached a job. A BaseException, like KeyboardInterrupt: libraries that wrap an
+    `Exception` raised inside their calls (MLflow's HTTP client does) pass it through unchanged, and the
+    job's run ends KILLED (`RunLogger`) with `motorsweep.failure = Terminated: SIGTERM ...`."""
 
 
 def fail_on_sigterm() -> None:
@@ -54,7 +56,8 @@ def fail_on_sigterm() -> None:
 
     Without it the process dies with its run left RUNNING until a rerun on the same host, or a
     heartbeat timeout on another, marks it stale. submitit ignores SIGTERM in its jobs (and waits for
-    SLURM's SIGKILL), so this must be called inside the task, after submitit has set its handlers."""
+    SLURM's SIGKILL, KillWait seconds later), so this must be called inside the task, after submitit
+    has set its handlers. The job then writes no result; the launcher reports it with its stderr."""
     def handler(signum, frame):
         signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM ends the process outright
         raise Terminated("SIGTERM: the job was cancelled, ran out of time or was preempted")

@@ -23,10 +23,14 @@ from typing import Any
 
 from hydra.core.singleton import Singleton
 from hydra.core.utils import JobReturn, JobStatus, filter_overrides
-from hydra_plugins.hydra_submitit_launcher.config import BaseQueueConf
-from hydra_plugins.hydra_submitit_launcher.submitit_launcher import LocalLauncher, SlurmLauncher
 from omegaconf import OmegaConf, open_dict
-from submitit.slurm.slurm import SlurmInfoWatcher
+
+try:
+    from hydra_plugins.hydra_submitit_launcher.config import BaseQueueConf
+    from hydra_plugins.hydra_submitit_launcher.submitit_launcher import LocalLauncher, SlurmLauncher
+    from submitit.slurm.slurm import SlurmInfoWatcher
+except ImportError:  # no `launchers` extra: nothing to extend (Hydra would warn on every start)
+    LocalLauncher = SlurmLauncher = SlurmInfoWatcher = None
 
 log = logging.getLogger(__name__)
 
@@ -107,31 +111,6 @@ class _Motorsweep:
             watcher.register_job(job.job_id)
 
 
-class SqueueWatcher(SlurmInfoWatcher):
-    """submitit's job-state watcher reading `squeue --states=all` instead of `sacct`.
-
-    squeue still lists jobs that ended less than MinJobAge seconds ago (300 by default): enough for a
-    sweep that is watching them. One call lists every job of the user that the controller remembers,
-    array tasks one per line (`12_0`, `12_1`); `squeue -j` would fail for all if one id were forgotten."""
-
-    def _make_command(self) -> list[str] | None:
-        if not self._registered - self._finished:
-            return None
-        return ["squeue", "--states=all", "--array", "--noheader", "--format=%i|%T",
-                "--user", getpass.getuser()]
-
-    def read_info(self, string: bytes | str) -> dict[str, dict[str, str]]:
-        """'12_0|COMPLETED' lines -> {'12_0': {'JobID': '12_0', 'State': 'COMPLETED'}}."""
-        if not isinstance(string, str):
-            string = string.decode()
-        info: dict[str, dict[str, str]] = {}
-        for line in string.splitlines():
-            job_id, _, state = line.strip().partition("|")
-            if job_id and state:
-                info[job_id] = {"JobID": job_id, "State": state.strip()}
-        return info
-
-
 def _outcome(job: Any, overrides: Sequence[str]) -> JobReturn:
     """The JobReturn a finished job sent back; a job that died without one gets a failed JobReturn
     whose error says which job, in what state, and ends with its stderr."""
@@ -151,9 +130,33 @@ def _outcome(job: Any, overrides: Sequence[str]) -> JobReturn:
         return ret
 
 
-class MotorsweepSlurmLauncher(_Motorsweep, SlurmLauncher):
-    """`hydra/launcher=slurm`: submitit's SLURM launcher, resume-aware, waiting for every job."""
+if SlurmLauncher is not None:
+    class SqueueWatcher(SlurmInfoWatcher):
+        """submitit's job-state watcher reading `squeue --states=all` instead of `sacct`.
 
+        squeue still lists jobs that ended less than MinJobAge seconds ago (300 by default): enough for a
+        sweep that is watching them. One call lists every job of the user that the controller remembers,
+        array tasks one per line (`12_0`, `12_1`); `squeue -j` would fail for all if one id were forgotten."""
 
-class MotorsweepLocalLauncher(_Motorsweep, LocalLauncher):
-    """`hydra/launcher=local_submitit`: the same with jobs as local processes (what the default tests run)."""
+        def _make_command(self) -> list[str] | None:
+            if not self._registered - self._finished:
+                return None
+            return ["squeue", "--states=all", "--array", "--noheader", "--format=%i|%T",
+                    "--user", getpass.getuser()]
+
+        def read_info(self, string: bytes | str) -> dict[str, dict[str, str]]:
+            """'12_0|COMPLETED' lines -> {'12_0': {'JobID': '12_0', 'State': 'COMPLETED'}}."""
+            if not isinstance(string, str):
+                string = string.decode()
+            info: dict[str, dict[str, str]] = {}
+            for line in string.splitlines():
+                job_id, _, state = line.strip().partition("|")
+                if job_id and state:
+                    info[job_id] = {"JobID": job_id, "State": state.strip()}
+            return info
+
+    class MotorsweepSlurmLauncher(_Motorsweep, SlurmLauncher):
+        """`hydra/launcher=slurm`: submitit's SLURM launcher, resume-aware, waiting for every job."""
+
+    class MotorsweepLocalLauncher(_Motorsweep, LocalLauncher):
+        """`hydra/launcher=local_submitit`: the same with jobs as local processes (the default tests)."""
