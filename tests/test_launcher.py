@@ -1,0 +1,95 @@
+"""Cluster launching without a cluster: what is submitted, what SIGTERM does to a run, squeue states.
+
+The same code runs against a real SLURM in tests/test_cluster.py (`make test-cluster`)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from hydra import compose, initialize_config_dir
+from mlflow import MlflowClient
+
+from conftest import REPO, run_cli
+from motorsweep import config, paths
+from motorsweep.train.job import run_job
+
+FAST = ["dataset=tiny", "trainer=smoke", "eval.max_experiments=1", "eval.step=4"]
+
+
+def _runs(store: str, name: str) -> list:
+    client = MlflowClient(store)
+    exp = client.get_experiment_by_name("motorsweep")
+    return client.search_runs([exp.experiment_id], f"attributes.run_name = '{name}'") if exp else []
+
+
+def test_a_sweep_submits_only_the_jobs_without_a_finished_run(home, store, tmp_path, monkeypatch):
+    monkeypatch.setenv("MOTORSWEEP_HOME", str(home))
+    config.register()
+    with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
+        cfg = config.resolved(compose("config", overrides=["model=ffnn_shallow", "window=20", *FAST,
+                                                           f"mlflow.tracking_uri={store}"]))
+    done = run_job(cfg)
+    assert done["status"] == "finished"
+
+    sweep_dir = tmp_path / "sweep"
+    out = run_cli(["-m", "hydra/launcher=local_submitit", "model=ffnn_shallow,cnn_shallow", "window=20,30",
+                   "skip_unsupported_window=true", f"mlflow.tracking_uri={store}",
+                   f"hydra.sweep.dir={sweep_dir}", *FAST], home)
+    text = out.stdout + out.stderr
+    assert f"#0 not submitted: ffnn_shallow-w20-i_d-s0: finished run {done['run_id']}" in text
+    # the CNNs need windows of 52 and more: not applicable, so not submitted either
+    assert "#2 not submitted: cnn_shallow-w20-i_d-s0: not applicable (cnn_shallow needs window >= " in text
+    assert "submitting 1 of 4 jobs" in text and "submitted 1 job(s)" in text
+    # one job folder (`%j` is where submitit stages a submission before the job has an id)
+    assert len([p for p in (sweep_dir / ".submitit").iterdir() if p.is_dir() and p.name != "%j"]) == 1
+    # job 1 kept its number (and its folder) in the sweep
+    assert (sweep_dir / "1").is_dir() and not (sweep_dir / "0").exists()
+    [run] = _runs(store, "ffnn_shallow-w30-i_d-s0")
+    assert run.info.status == "FINISHED"
+    assert [r.info.run_id for r in _runs(store, "ffnn_shallow-w20-i_d-s0")] == [done["run_id"]]
+
+
+def test_sigterm_ends_a_training_run_killed_with_the_reason(home, store):
+    """What scancel, a SLURM time limit or preemption sends; without the handler the run stays RUNNING."""
+    args = [sys.executable, "-m", "motorsweep", "model=lstm_shallow", "window=20", *FAST,
+            "trainer.epochs=500", "trainer.patience=500", f"mlflow.tracking_uri={store}"]
+    proc = subprocess.Popen(args, cwd=REPO, env=dict(os.environ, MOTORSWEEP_HOME=str(home)),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        client, deadline, run = MlflowClient(store), time.time() + 240, None
+        while run is None and time.time() < deadline and proc.poll() is None:
+            found = [r for r in _runs(store, "lstm_shallow-w20-i_d-s0") if r.info.status == "RUNNING"]
+            if found and client.get_metric_history(found[0].info.run_id, "val/loss"):
+                run = found[0]
+            time.sleep(0.3)
+        assert run is not None, "the run never logged an epoch"
+        proc.send_signal(signal.SIGTERM)
+        output, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode != 0
+    assert "Terminated: SIGTERM" in output
+    ended = client.get_run(run.info.run_id)
+    assert ended.info.status == "KILLED"
+    assert ended.data.tags["motorsweep.failure"].startswith("Terminated: SIGTERM")
+    assert len(client.get_metric_history(run.info.run_id, "val/loss")) < 500
+
+
+def test_squeue_lines_become_submitit_job_states():
+    from hydra_plugins.motorsweep_launcher.launcher import SqueueWatcher
+
+    info = SqueueWatcher().read_info(b"12_0|COMPLETED\n12_1|RUNNING\n13|CANCELLED\n\n")
+    assert {k: v["State"] for k, v in info.items()} == {"12_0": "COMPLETED", "12_1": "RUNNING",
+                                                          "13": "CANCELLED"}
+    watcher = SqueueWatcher()
+    watcher.register_job("12_1")
+    watcher._info_dict.update(info)
+    assert not watcher.is_done("12_1", mode="cache")
+    watcher.register_job("13")
+    assert watcher.is_done("13", mode="cache")
