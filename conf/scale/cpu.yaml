@@ -12,6 +12,4 @@ eval:
 trainer:
   threads: 1
   progress: false
-hydra:
-  launcher:
-    n_jobs: 2
+# two jobs at a time: the `local` preset's n_jobs (set there, so hydra/launcher=slurm_cpu composes too)
