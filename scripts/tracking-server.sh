@@ -24,10 +24,10 @@ RUN="$DIR/run"
 say() { echo "tracking-server: $*" >&2; }
 die() { say "$*"; exit 1; }
 
-pg_bin() {
-    local bin
-    bin=$(ls -d /usr/lib/postgresql/*/bin 2>/dev/null | sort -V | tail -1)
-    [[ -n $bin ]] && echo "$bin"
+pg_bin() {  # the newest server's bin folder (the client package alone leaves one without initdb)
+    local initdb
+    initdb=$(ls /usr/lib/postgresql/*/bin/initdb 2>/dev/null | sort -V | tail -1)
+    [[ -n $initdb ]] && dirname "$initdb"
 }
 
 install_if_missing() {
