@@ -21,10 +21,10 @@ config.register()
 def main(cfg: DictConfig) -> dict:
     from motorsweep.train.job import run_job
 
-    fail_on_sigterm()  # a cancelled job's run ends KILLED, not RUNNING
     hc = HydraConfig.get()
     sweep_dir = hc.sweep.dir if hc.mode.name == "MULTIRUN" else None
-    return run_job(config.resolved(cfg), sweep_dir=sweep_dir)
+    with fail_on_sigterm():  # a cancelled job's run ends KILLED, not RUNNING
+        return run_job(config.resolved(cfg), sweep_dir=sweep_dir)
 
 
 if __name__ == "__main__":

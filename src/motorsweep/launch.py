@@ -13,10 +13,11 @@ The Hydra plugin `hydra_plugins.motorsweep_launcher` and `motorsweep.__main__` c
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import subprocess
 import threading
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 
@@ -37,7 +38,7 @@ def needs_submission(cfg: Mapping[str, Any]) -> tuple[bool, str]:
         return False, f"{name}: not applicable ({cfg['model']['name']} needs window >= {smallest})"
     if cfg.get("force"):
         return True, f"{name}: force=true"
-    tracking.configure(cfg["mlflow"]["tracking_uri"])
+    tracking.configure(cfg["mlflow"]["tracking_uri"])  # per job: jobs of one sweep may name other stores
     experiment_id = tracking.ensure_experiment(cfg["mlflow"]["experiment"])
     previous = tracking.previous_runs(experiment_id, config_hash(dict(cfg)))
     if previous is not None:
@@ -51,19 +52,27 @@ class Terminated(BaseException):
     job's run ends KILLED (`RunLogger`) with `motorsweep.failure = Terminated: SIGTERM ...`."""
 
 
-def fail_on_sigterm() -> None:
-    """From now on SIGTERM raises `Terminated` in the main thread (no-op when called from another).
+@contextlib.contextmanager
+def fail_on_sigterm() -> Iterator[None]:
+    """Inside the block, SIGTERM raises `Terminated` in the main thread; the previous handler comes
+    back on leaving (a no-op when entered from another thread: handlers belong to the main thread).
 
     Without it the process dies with its run left RUNNING until a rerun on the same host, or a
     heartbeat timeout on another, marks it stale. submitit ignores SIGTERM in its jobs (and waits for
-    SLURM's SIGKILL, KillWait seconds later), so this must be called inside the task, after submitit
-    has set its handlers. The job then writes no result; the launcher reports it with its stderr."""
+    SLURM's SIGKILL, KillWait seconds later), so this is entered inside the task, after submitit has
+    set its handlers. The job then writes no result; the launcher reports it with its stderr."""
     def handler(signum, frame):
         signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM ends the process outright
         raise Terminated("SIGTERM: the job was cancelled, ran out of time or was preempted")
 
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, handler)
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def sacct_works() -> bool:
