@@ -200,7 +200,7 @@ def _slurm_job_of(cluster, pid: str) -> str:
     return tasks[raw.pop()]
 
 
-def test_a_job_cancelled_mid_training_ends_failed_and_the_rerun_trains_only_it(cluster):
+def test_a_job_cancelled_mid_training_ends_killed_and_the_rerun_trains_only_it(cluster):
     sweep_dir = cluster["root"] / "sweeps" / "cancel"
     grid = ["model=ffnn_shallow,lstm_shallow", "window=20", *TINY, "trainer.epochs=60", "trainer.patience=60"]
     args = [sys.executable, "-m", "motorsweep", "-m", "hydra/launcher=slurm",
