@@ -12,6 +12,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from motorsweep import config, paths
+from motorsweep.launch import fail_on_sigterm
 
 config.register()
 
@@ -22,7 +23,8 @@ def main(cfg: DictConfig) -> dict:
 
     hc = HydraConfig.get()
     sweep_dir = hc.sweep.dir if hc.mode.name == "MULTIRUN" else None
-    return run_job(config.resolved(cfg), sweep_dir=sweep_dir)
+    with fail_on_sigterm():  # a cancelled job's run ends KILLED, not RUNNING
+        return run_job(config.resolved(cfg), sweep_dir=sweep_dir)
 
 
 if __name__ == "__main__":
