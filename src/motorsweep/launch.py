@@ -26,21 +26,26 @@ def needs_submission(cfg: Mapping[str, Any]) -> tuple[bool, str]:
 
     Not submitted: a window its model does not accept in a sweep that skips those
     (`skip_unsupported_window`), and a configuration with a FINISHED run in its store (unless
-    `force`). On the way, runs of that configuration left RUNNING by a dead process are marked FAILED
-    (`tracking.previous_runs`), exactly as the job itself would."""
+    `force`), found by the identity `run_job` computes (`prepare`: so the dataset is generated here,
+    once, before any job starts). On the way, runs of that configuration left RUNNING by a dead process
+    are marked FAILED (`tracking.previous_runs`), exactly as the job itself would. The identity holds
+    the device: one that finished on a GPU node is found by its job, not from a CPU-only head node."""
     from motorsweep import tracking
-    from motorsweep.config import config_hash
+    from motorsweep.data import DatasetError
     from motorsweep.models import min_window
+    from motorsweep.train.job import prepare, run_name
 
-    name = f"{cfg['model']['name']}-w{cfg['window']}-{cfg['target']}-s{cfg['seed']}"
+    name = run_name(dict(cfg))
     smallest = min_window(cfg["model"])
     if cfg.get("skip_unsupported_window") and cfg["window"] < smallest:
         return False, f"{name}: not applicable ({cfg['model']['name']} needs window >= {smallest})"
     if cfg.get("force"):
         return True, f"{name}: force=true"
-    tracking.configure(cfg["mlflow"]["tracking_uri"])  # per job: jobs of one sweep may name other stores
-    experiment_id = tracking.ensure_experiment(cfg["mlflow"]["experiment"])
-    previous = tracking.previous_runs(experiment_id, config_hash(dict(cfg)))
+    try:
+        job = prepare(dict(cfg))
+    except (ValueError, DatasetError) as err:  # e.g. init_from's source not trained yet: the job says so
+        return True, f"{name}: {err}"
+    previous = tracking.previous_runs(job.experiment_id, job.config_hash)
     if previous is not None:
         return False, f"{name}: finished run {previous.info.run_id}"
     return True, f"{name}: no finished run"
