@@ -82,6 +82,9 @@ class RunConfig:
     init_from: Optional[str] = None  # MLflow run id: start from (or, in evaluate mode, score) its weights
     force: bool = False  # rerun even when a finished run with the same configuration hash exists
     sweep: Any = None  # name of the sweep file that set this run up (sweeps/NAME.yaml), if any
+    # The simulated dataset a scale trains on, for sweeps that fine-tune from it (init_from:
+    # dataset:${finetune_source}); it shapes a run only through the init_from run it resolves to.
+    finetune_source: Optional[str] = None
     # A sweep over windows x models: jobs whose window the model does not accept end as
     # "not applicable" (no run logged) instead of failing the sweep.
     skip_unsupported_window: bool = False
@@ -98,6 +101,7 @@ _UNSHAPING = (
     "mlflow",
     "force",
     "sweep",
+    "finetune_source",
     "trainer.device",
     "trainer.num_workers",
     "trainer.threads",

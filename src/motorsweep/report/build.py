@@ -7,6 +7,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from motorsweep.report import claims as claims_mod
 from motorsweep.report import figures as figs
 from motorsweep.report import tables as tabs
 from motorsweep.report.collect import FAILED_STATES, FINISHED, Selection, sources
@@ -22,6 +23,7 @@ class Report:
     index: Path
     files: list[Path] = field(default_factory=list)
     seconds: dict[str, float] = field(default_factory=dict)
+    claims: list[claims_mod.ClaimRow] = field(default_factory=list)
 
 
 def _where(selection: Selection, run_ids: set[str]) -> str:
@@ -48,6 +50,16 @@ def _index(selection: Selection, report: Report, out_dir: Path) -> Path:
     recs = selection.records
     if selection.problem:
         lines += [f"**No runs read: {selection.problem}.** Every table shows dashes.", ""]
+    lines += ["## The paper's claims", ""]
+    if any(r.n_seeds for r in report.claims):
+        lines += [
+            claims_mod.summary(report.claims).split("\n", 2)[2],
+            "Table and intervals: [claims.md](claims.md) · [claims.tex](claims.tex) · "
+            "[claims.csv](claims.csv)",
+            "",
+        ]
+    else:
+        lines += [f"{claims_mod.NO_RUNS}", ""]
     n_failed = sum(r.status in FAILED_STATES for r in recs)
     n_running = sum(r.status == "RUNNING" for r in recs)
     lines += [
@@ -118,6 +130,11 @@ def _index_html(selection: Selection, report: Report, out_dir: Path) -> Path:
     ]
     if selection.problem:
         parts.append(f"<p><b>No runs read: {esc(selection.problem)}.</b> Every table shows dashes.</p>")
+    parts.append("<h2>The paper's claims</h2>")
+    if any(r.n_seeds for r in report.claims):
+        parts.append(claims_mod.html_section(report.claims))
+    else:
+        parts.append(f"<p>{esc(claims_mod.NO_RUNS)}</p>")
     parts.append(
         "<h2>Runs read</h2><table><tr><th>sweep</th><th>parent run</th><th>parent status</th><th>runs"
         "</th><th>finished</th><th>failed</th><th>running</th></tr>"
@@ -187,6 +204,8 @@ def build_report(
     for f in figures:
         files += f.files
     seconds["figures"] = time.perf_counter() - t0
-    report = Report(out_dir, tables, figures, out_dir / "index.md", files, seconds)
+    claim_rows = claims_mod.claims(claims_mod.study_runs(recs))
+    files += claims_mod.write_claims(claim_rows, out_dir)[1]
+    report = Report(out_dir, tables, figures, out_dir / "index.md", files, seconds, claim_rows)
     files += [_index(selection, report, out_dir), _index_html(selection, report, out_dir)]
     return report

@@ -43,6 +43,7 @@ class RunRecord:
     init_from: str
     parent_run_id: str
     failure: str
+    stopped: str = ""  # why training ended (tag motorsweep.stopped): early_stopping | epochs | cap
     metrics: dict[str, float] = field(default_factory=dict, hash=False, compare=False)
     artifact_uri: str = field(default="", compare=False)  # the run's artifact root, for the figures
 
@@ -100,6 +101,7 @@ def to_record(row: dict[str, Any]) -> RunRecord:
         init_from=tag("init_from"),
         parent_run_id=row.get("parent_run_id") or "",
         failure=tag("failure"),
+        stopped=tag("stopped"),
         metrics=dict(row["metrics"]),
         artifact_uri=row.get("artifact_uri") or "",
     )

@@ -20,7 +20,7 @@ from motorsweep import metrics as M
 class SplitScores:
     """Metrics per target of one split, plus what the report and figures need."""
 
-    metrics: dict[str, dict[str, float]]  # target -> {mae, rmse, smape, r2}
+    metrics: dict[str, dict[str, float]]  # target -> {mae, rmse, smape, r2[, smape_top_sc]}
     n_steps: int
     n_experiments: int
     sc_pairs: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # target -> (sc, smape)
@@ -144,4 +144,13 @@ def evaluate_split(
         for t, parts in sc_parts.items()
         if parts
     }
+    for t, (sc, smape) in sc_pairs.items():
+        scores[t]["smape_top_sc"] = top_complexity_smape(sc, smape)
     return SplitScores(scores, n_steps, len(experiments), sc_pairs, example)
+
+
+def top_complexity_smape(sc: np.ndarray, smape: np.ndarray, quantile: float = 0.75) -> float:
+    """Mean window SMAPE (%) over the windows whose signal complexity is in the top quartile: the error
+    where the signal changes most, which the TV-weighted loss is meant to improve. Both sides of a
+    comparison see the same ground truth on the same steps, so they share the windows this selects."""
+    return float(np.mean(smape[sc >= np.quantile(sc, quantile)]))

@@ -111,9 +111,10 @@ def _flat_scores(split: str, scores) -> dict[str, float]:
     for target, values in scores.metrics.items():
         for name, v in values.items():
             out[f"{split}/{target}/{name}"] = float(v)
-    for name in ("mae", "rmse", "smape", "r2"):
-        vals = [values[name] for values in scores.metrics.values()]
-        out[f"{split}/mean/{name}"] = float(np.mean(vals))
+    for name in ("mae", "rmse", "smape", "r2", "smape_top_sc"):
+        vals = [values[name] for values in scores.metrics.values() if name in values]
+        if len(vals) == len(scores.metrics):
+            out[f"{split}/mean/{name}"] = float(np.mean(vals))
     out[f"{split}/n_steps"] = float(scores.n_steps)
     return out
 

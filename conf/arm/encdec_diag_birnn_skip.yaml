@@ -1,0 +1,5 @@
+# @package _global_
+# Claims study arm: encdec_diag_birnn_skip trained on the scale's simulated dataset with the TV-weighted MSE.
+defaults:
+  - override /model: encdec_diag_birnn_skip
+  - override /loss: tv_mse

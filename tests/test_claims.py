@@ -1,0 +1,144 @@
+"""The claims report: paired intervals and verdicts by hand, then the claims sweep end to end at the smoke
+scale with every cell checked against the runs' logged metrics (read with MlflowClient, not the report)."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from mlflow.tracking import MlflowClient
+
+from conftest import run_cli
+from motorsweep.report import claims as C
+
+# Student t 0.975 quantiles, from printed tables (independent of scipy)
+T975 = {1: 12.706204736174707, 2: 4.302652729911275, 4: 2.7764451051977987}
+
+
+@pytest.mark.parametrize("df", sorted(T975))
+def test_t_quantile_matches_printed_tables(df):
+    assert C.t_quantile(0.975, df) == pytest.approx(T975[df], rel=1e-9)
+
+
+def test_paired_interval_by_hand():
+    a, b = [1.0, 2.0, 3.0], [0.5, 1.0, 2.5]
+    d = [0.5, 1.0, 0.5]  # mean 2/3, sd sqrt(1/12)
+    p = C.Paired.of(a, b)
+    half = T975[2] * math.sqrt(1 / 12) / math.sqrt(3)
+    assert p.n == 3
+    assert p.diff == pytest.approx(sum(d) / 3)
+    assert (p.ci_low, p.ci_high) == (pytest.approx(2 / 3 - half), pytest.approx(2 / 3 + half))
+    one = C.Paired.of([1.0], [0.0])
+    assert one.n == 1 and math.isnan(one.ci_low)
+
+
+@pytest.mark.parametrize(
+    "metric,low,high,expected",
+    [
+        ("smape", -2.0, -1.0, "holds"),  # A lower: better
+        ("smape", 1.0, 2.0, "contradicted"),
+        ("smape", -1.0, 1.0, "inconclusive"),
+        ("r2", 0.01, 0.02, "holds"),  # A higher: better
+        ("r2", -0.02, -0.01, "contradicted"),
+    ],
+)
+def test_verdict_follows_the_interval_and_the_metric_direction(metric, low, high, expected):
+    p = C.Paired(3, (low + high) / 2, low, high)
+    assert C.verdict(p, metric)[0] == expected
+
+
+def test_a_capped_run_makes_any_verdict_inconclusive():
+    p = C.Paired(3, -1.5, -2.0, -1.0)
+    v, why = C.verdict(p, "smape", n_capped=2)
+    assert v == "inconclusive" and "step cap" in why and "holds otherwise" in why
+
+
+def test_noninferiority_allows_five_percent_of_b():
+    # B's SMAPE 10 %: A may be worse by under 0.5 points
+    assert C.verdict(C.Paired(3, 0.2, 0.1, 0.4), "smape", True, 10.0)[0] == "holds"
+    assert C.verdict(C.Paired(3, 0.8, 0.6, 1.0), "smape", True, 10.0)[0] == "contradicted"
+    assert C.verdict(C.Paired(3, 0.4, 0.1, 0.7), "smape", True, 10.0)[0] == "inconclusive"
+
+
+ARMS = "encdec_skip,encdec_rnn_skip,encdec_diag_birnn_skip,diag_mse,finetune_evaluate,finetune_train"
+TINY = [
+    "trainer.epochs=1",
+    "trainer.windows_per_epoch=256",
+    "trainer.val_windows=128",
+    "trainer.batch_size=64",
+]
+
+
+def _independent(client: MlflowClient, exp_id: str, where: str, metric: str) -> dict[int, tuple[float, str]]:
+    """seed -> (mean over targets of test/<t>/<metric>, run id), straight from the store."""
+    out = {}
+    for run in client.search_runs([exp_id], where + " and attributes.status = 'FINISHED'"):
+        m = run.data.metrics
+        seed = int(run.data.tags["motorsweep.seed"])
+        out[seed] = (
+            float(np.mean([m[f"test/{t}/{metric}"] for t in ("i_d", "i_q", "torque")])),
+            run.info.run_id,
+        )
+    return out
+
+
+def test_claims_sweep_at_smoke_scale_end_to_end(home, store, tmp_path):
+    run_cli(["+sweep=claims", "scale=smoke", f"+arm={ARMS}", "seed=0,1", f"mlflow.tracking_uri={store}",
+             *TINY], home, timeout=900)  # fmt: skip
+    out = tmp_path / "reports"
+    report = subprocess.run(
+        [sys.executable, "-m", "motorsweep.report", "--tracking-uri", store, "--sweep", "claims",
+         "--out", str(out)],
+        capture_output=True, text=True, env=dict(os.environ, MOTORSWEEP_HOME=str(home)),
+    )  # fmt: skip
+    assert report.returncode == 0, report.stderr[-3000:]
+    rows = list(csv.DictReader(open(out / "claims.csv")))
+    assert rows and set(C.CSV_COLUMNS) <= set(rows[0])
+
+    client = MlflowClient(store)
+    exp_id = client.get_experiment_by_name("motorsweep").experiment_id
+    tag = "tags.`motorsweep.{}` = '{}'".format
+    sim = f"{tag('mode', 'train')} and {tag('dataset', 'tiny')}"
+    diag = f"{sim} and {tag('model', 'encdec_diag_birnn_skip')}"
+    sides = {
+        "Skip": f"{sim} and {tag('model', 'encdec_skip')}",
+        "RNN-Skip": f"{sim} and {tag('model', 'encdec_rnn_skip')}",
+        "DiagBiRNN-Skip, tv_mse": f"{diag} and {tag('loss', 'tv_mse')}",
+        "DiagBiRNN-Skip, mse": f"{diag} and {tag('loss', 'mse')}",
+        "fine-tuned": f"{tag('mode', 'train')} and {tag('dataset', 'sensor')}",
+        "simulation-trained": f"{tag('mode', 'evaluate')} and {tag('dataset', 'sensor')}",
+    }
+    checks = [("C2a", "RNN-Skip", "Skip"), ("C3", "DiagBiRNN-Skip, tv_mse", "DiagBiRNN-Skip, mse"),
+              ("C4", "fine-tuned", "simulation-trained")]  # fmt: skip
+    checked = 0
+    for claim, a_name, b_name in checks:
+        for row in (r for r in rows if r["claim"] == claim):
+            a = _independent(client, exp_id, sides[a_name], row["metric"])
+            b = _independent(client, exp_id, sides[b_name], row["metric"])
+            seeds = sorted(set(a) & set(b))
+            assert seeds == [0, 1], (claim, row["metric"], a, b)
+            d = [a[s][0] - b[s][0] for s in seeds]
+            mean, sd = sum(d) / 2, abs(d[0] - d[1]) / math.sqrt(2)  # two seeds: sd = |d0 - d1| / sqrt 2
+            half = T975[1] * sd / math.sqrt(2)
+            assert int(row["n_seeds"]) == 2
+            assert float(row["mean_a"]) == pytest.approx(np.mean([a[s][0] for s in seeds]), rel=1e-12)
+            assert float(row["mean_b"]) == pytest.approx(np.mean([b[s][0] for s in seeds]), rel=1e-12)
+            assert float(row["diff"]) == pytest.approx(mean, rel=1e-9, abs=1e-12)
+            assert float(row["ci_low"]) == pytest.approx(mean - half, rel=1e-9, abs=1e-12)
+            assert float(row["ci_high"]) == pytest.approx(mean + half, rel=1e-9, abs=1e-12)
+            assert set(row["run_ids"].split()) == {a[s][1] for s in seeds} | {b[s][1] for s in seeds}
+            # smoke runs stop at their epoch cap, not at a plateau: nothing can be concluded
+            assert row["verdict"] == "inconclusive" and "step cap" in row["why"]
+            checked += 1
+    assert checked == 2 + 4 + 3  # C2a: smape, mae; C3: smape, mae, r2, top-SC smape; C4: smape, mae, r2
+    # models that did not run give rows with no seeds, never a number
+    c1_ffnn = [r for r in rows if r["claim"] == "C1" and r["b"].startswith("Shallow Feed-Forward")]
+    assert c1_ffnn and all(int(r["n_seeds"]) == 0 and r["verdict"] == "inconclusive" for r in c1_ffnn)
+    html = (out / "index.html").read_text()
+    assert html.index("The paper's claims") < html.index("Runs read")
+    assert "C4" in (out / "claims.md").read_text() and r"\begin{table*}" in (out / "claims.tex").read_text()
