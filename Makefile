@@ -14,7 +14,7 @@ SCALE_ARGS := scale=$(SCALE)
 SWEEPS := benchmarks encdec loss finetune
 
 .DEFAULT_GOAL := help
-.PHONY: help install demo test test-slow test-all bench data plot ui sweep sweeps tables reproduce lint clean
+.PHONY: help install demo test test-slow test-all bench data plot ui sweep sweeps tables reproduce study lint clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -69,6 +69,17 @@ reproduce: install ## the CPU scale of every sweep of the study, then the tables
 	for s in $(SWEEPS); do $(MAKE) --no-print-directory sweep S=$$s SCALE=$(SCALE); done; \
 	$(MAKE) --no-print-directory tables; \
 	echo "reproduce ($(SCALE) scale): $$(( $$(date +%s) - start )) s"
+
+# The claims study: on CPU its own scale (converged runs, 3 seeds, one multi-output model per arm); with
+# SCALE=paper the paper's scale and protocol (one model per target) for a GPU machine.
+comma := ,
+STUDY_ARGS := $(if $(filter paper,$(SCALE)),scale=paper target=i_d$(comma)i_q$(comma)torque,)
+study: install ## the claims sweep (3 seeds, runs until their validation loss plateaus), then reports/claims.md; resumable [SCALE=paper]
+	@start=$$(date +%s); status=0; \
+	$(PY) -m motorsweep +sweep=claims $(STUDY_ARGS) $(ARGS) || status=$$?; \
+	$(PY) -m motorsweep.report --sweep claims || status=$$?; \
+	echo "study ($(SCALE) scale): $$(( $$(date +%s) - start )) s; rerun the same command to finish what failed or was cut short"; \
+	exit $$status
 
 lint: install ## ruff over src and tests
 	$(VENV)/bin/ruff check src tests bench

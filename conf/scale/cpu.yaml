@@ -15,3 +15,5 @@ trainer:
 hydra:
   launcher:
     n_jobs: 2
+
+finetune_source: cpu   # init_from=dataset:${finetune_source} fine-tunes from this dataset's runs

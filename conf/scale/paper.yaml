@@ -4,3 +4,5 @@
 defaults:
   - override /dataset: sim
   - override /trainer: paper
+
+finetune_source: sim   # init_from=dataset:${finetune_source} fine-tunes from this dataset's runs
