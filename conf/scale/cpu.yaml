@@ -13,3 +13,5 @@ trainer:
   threads: 1
   progress: false
 # two jobs at a time: the `local` preset's n_jobs (set there, so hydra/launcher=slurm_cpu composes too)
+
+finetune_source: cpu   # init_from=dataset:${finetune_source} fine-tunes from this dataset's runs
