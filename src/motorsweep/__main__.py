@@ -1,29 +1,198 @@
 """`python -m motorsweep [model=... window=... | -m sweeps]`: the thin Hydra entry point.
 
-Hydra composes the configuration; everything below takes the resolved plain dict (train/job.py).
+Before Hydra starts (and before torch or mlflow is imported), every job's configuration is composed and
+checked (`motorsweep.config.validate`): a bad value, an unknown key, a window too short for the model,
+a missing recordings folder, an unusable store. Each problem is one line naming key, value and what is
+allowed; the process exits with code 2 and no traceback (HYDRA_FULL_ERROR=1 shows it). Errors found
+later (a damaged dataset, a store that fails) are one line and exit code 2 too; a run that fails (a
+non-finite loss) exits with code 1. Everything below takes the resolved plain dict (train/job.py).
 """
 
 from __future__ import annotations
 
+import os
 import sys
-
-import hydra
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
 
 from motorsweep import config, paths
 
 config.register()
+USAGE_EXIT = 2  # a configuration the run cannot start with (argparse's code for a usage error)
+MAX_LISTED = 10  # problems printed for a multirun; the rest are counted
 
 
-@hydra.main(version_base="1.3", config_path=str(paths.CONF_DIR), config_name="config")
-def main(cfg: DictConfig) -> dict:
-    from motorsweep.train.job import run_job
+def _full_error() -> bool:
+    return os.environ.get("HYDRA_FULL_ERROR", "") not in ("", "0")
+
+
+def _say(lines: list[str]) -> None:
+    for line in lines:
+        print(f"error: {line}", file=sys.stderr)
+
+
+def _hydra_message(exc: BaseException) -> str:
+    """Hydra's composition errors as one line: an unknown key (with Hydra's '+' trap explained), an
+    unknown group option (with the options), else the first line of its message."""
+    import re
+
+    text = str(exc)
+    cause = str(exc.__cause__ or "")
+    m = re.search(r"Could not override '([^']+)'", text)
+    if m:
+        key = m.group(1)
+        value = re.search(rf"\+{re.escape(key)}=(\S+)", text)
+        parent = key.rpartition(".")[0]
+        known = _known_keys(parent)
+        if known is not None:
+            return config.unknown_key_message(key, value.group(1) if value else "?", known)
+    m = re.search(r"Could not find '([^']+)/([^']+)'", text)
+    if m:
+        group, name = m.group(1), m.group(2)
+        options = sorted(p.stem for p in (paths.CONF_DIR / group).glob("*.yaml"))
+        return f"{group}={name}: no such {group}; available: {', '.join(options)}"
+    m = re.match(r"Error merging override (\S+)", text)
+    if m and cause:
+        return f"{m.group(1)}: {cause.splitlines()[0]}"
+    first = next((ln.strip() for ln in (text + "\n" + cause).splitlines() if ln.strip()), type(exc).__name__)
+    return first
+
+
+def _known_keys(parent: str) -> list[str] | None:
+    schemas = {"": config.RunConfig, "trainer": config.TrainerConfig, "eval": config.EvalConfig,
+               "mlflow": config.MlflowConfig, "debug": config.DebugConfig}
+    if parent in schemas:
+        return config._fields(schemas[parent])
+    return None
+
+
+def job_overrides(argv: list[str]) -> tuple[list[list[str]], bool]:
+    """The override list of every job the command would run (one for a single run) and whether it is a
+    multirun, expanding comma sweeps of the command line and of a sweep file's `hydra.sweeper.params`
+    the way Hydra's basic sweeper does."""
+    from hydra import compose, initialize_config_dir
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    multirun = any(a in ("-m", "--multirun") for a in argv)
+    args = [a for a in argv if not a.startswith("-")]
+    parser = OverridesParser.create()
+    base = [o.input_line for o in parser.parse_overrides(args) if not o.is_sweep_override()]
+    with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
+        head = compose("config", overrides=base, return_hydra_config=True)
+    multirun = multirun or str(head.hydra.mode) == "RunMode.MULTIRUN"
+    if not multirun:
+        return [args], False
+    params = [f"{k}={v}" for k, v in (head.hydra.sweeper.params or {}).items()]
+    overrides = parser.parse_overrides([*params, *args])
+    return BasicSweeper.split_arguments(overrides, None)[0], True
+
+
+def preflight(argv: list[str]) -> list[str]:
+    """The problems of every job of this command, one line each (empty: all good). Composes each job's
+    configuration with Hydra's compose API and checks it with `config.validate` (no torch, no mlflow:
+    about a second); the store is checked once. The model and loss groups are checked by the job."""
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    problems: list[str] = []
+    try:
+        jobs, multirun = job_overrides(argv)
+    except (HydraException, OmegaConfBaseException, ValueError) as exc:
+        if _full_error():
+            raise
+        return [_hydra_message(exc)]
+    seen: set[str] = set()
+    store_checked = False
+    with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
+        for overrides in jobs:
+            label = " ".join(o for o in overrides if "=" in o and not o.startswith(("hydra", "+sweep")))
+            try:
+                cfg = config.resolved(compose("config", overrides=list(overrides)))
+                config.validate(cfg, store=not store_checked)
+                store_checked = True
+            except (HydraException, OmegaConfBaseException, ValueError) as exc:
+                if _full_error():
+                    raise
+                line = exc.args[0] if isinstance(exc, config.ConfigError) else _hydra_message(exc)
+                if line in seen:
+                    continue
+                seen.add(line)
+                problems.append(f"{line} [job: {label}]" if multirun else line)
+                if "tracking_uri" in line:
+                    store_checked = True
+    return problems
+
+
+def main() -> None:
+    argv = sys.argv[1:]
+    if not any(a in ("-h", "--help", "--hydra-help", "--info", "-c", "--cfg") or a.startswith("--info")
+               for a in argv):
+        problems = preflight(argv)
+        if problems:
+            _say(problems[:MAX_LISTED])
+            if len(problems) > MAX_LISTED:
+                _say([f"... and {len(problems) - MAX_LISTED} more problems"])
+            print(f"(python -m motorsweep --help lists the groups; docs/reference.md explains the values)",
+                  file=sys.stderr)
+            sys.exit(USAGE_EXIT)
+    _hydra_main()
+
+
+def _run(cfg) -> dict:
+    """The task Hydra calls per job: a later error (a damaged dataset, a failing store) is one line and
+    exit code 2; a run that failed is exit code 1 for a single run (a multirun goes on)."""
+    from hydra.core.hydra_config import HydraConfig
 
     hc = HydraConfig.get()
-    sweep_dir = hc.sweep.dir if hc.mode.name == "MULTIRUN" else None
-    return run_job(config.resolved(cfg), sweep_dir=sweep_dir)
+    multirun = hc.mode.name == "MULTIRUN"
+    plain = config.resolved(cfg)
+    try:
+        config.validate(plain, store=False)
+        config.validate_groups(plain)
+        from motorsweep.train.job import run_job
+
+        result = run_job(plain, sweep_dir=hc.sweep.dir if multirun else None)
+    except Exception as exc:
+        if _full_error():
+            raise
+        line = later_error(exc)
+        if line is None:
+            raise
+        _say([line])
+        sys.exit(USAGE_EXIT)
+    if result["status"] == "failed" and not multirun:
+        _say([f"run {result['run_id']} failed: {result.get('reason', 'see its motorsweep.failure tag')}"])
+        sys.exit(1)
+    return result
+
+
+def later_error(exc: BaseException) -> str | None:
+    """One line for the errors a run meets after start-up that are the user's to fix, else None (a bug:
+    the traceback is kept). Names the dataset, store file or server as the exception does."""
+    from motorsweep.data.store import DatasetError
+
+    if isinstance(exc, (config.ConfigError, DatasetError)):
+        return str(exc).splitlines()[0]
+    text = str(exc)
+    if isinstance(exc, ConnectionError) or "Max retries exceeded" in text or "Connection refused" in text:
+        return f"tracking store unreachable: {text.splitlines()[0]}"
+    if "file is not a database" in text or "database disk image is malformed" in text:
+        from motorsweep.tracking import store
+
+        import mlflow
+
+        return (f"the MLflow store {store.sqlite_path(mlflow.get_tracking_uri())} is not a usable SQLite "
+                f"database ({text.splitlines()[0][:200]})")
+    if isinstance(exc, ValueError) and ("init_from" in text or "window" in text):
+        return text.splitlines()[0]
+    return None
+
+
+def _hydra_main() -> None:
+    import hydra
+
+    hydra.main(version_base="1.3", config_path=str(paths.CONF_DIR), config_name="config")(_run)()
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

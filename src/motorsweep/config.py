@@ -1,15 +1,23 @@
 """Typed view of the runner's configuration (`conf/config.yaml`).
 
 Hydra merges the YAML onto these dataclasses, so a misspelt top-level key or a wrong type fails at
-start-up with Hydra's own message. The `model`, `loss` and `dataset` groups are typed by their own
-modules (each model, loss and dataset kind has its own dataclass) and checked by `validate()` before
-anything heavy runs.
+start-up. `validate(cfg)` then checks every value against what is allowed (ranges, choices, keys
+added with Hydra's `+`, a window too short for the model, the dataset's own checks, the store) and
+raises `ConfigError` naming key, value and what is allowed. It imports neither torch nor mlflow, so
+a wrong command answers in about a second. The `model` and `loss` groups are typed by their own
+modules (each model and loss has its own dataclass), checked by `validate_groups()` (imports torch).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
 import hashlib
 import json
+import contextlib
+import math
+import os
+import re
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
@@ -44,12 +52,12 @@ class TrainerConfig:
 class EvalConfig:
     splits: list[str] = field(default_factory=lambda: ["val", "test"])
     # Leave out this many steps at both ends of every experiment: half the largest window of the
-    # paper's sweep (200), so every model is scored on the same time steps (SPEC section 4).
+    # paper's sweep (200), so every model is scored on the same time steps (docs/reference.md, Data pipeline).
     margin: int = 100
     step: int = 1  # score every `step`-th time step (same for all models => rows stay comparable)
     max_experiments: Optional[int] = None  # score only the first N experiments of a split
     batch_size: int = 2048
-    sc_window: int = 100  # signal-complexity window (SPEC section 7)
+    sc_window: int = 100  # signal-complexity window (docs/reference.md, Metrics)
     sc_stride: int = 10
     figure_seconds: float = 20.0  # span of the prediction figure
 
@@ -85,6 +93,198 @@ class RunConfig:
     # A sweep over windows x models: jobs whose window the model does not accept end as
     # "not applicable" (no run logged) instead of failing the sweep.
     skip_unsupported_window: bool = False
+
+
+class ConfigError(ValueError):
+    """A configuration value that cannot run: the message names the key, the value and what is allowed."""
+
+
+REFERENCE = "docs/reference.md"  # the technical reference that messages point to
+
+
+def _fail(key: str, value: Any, allowed: str) -> None:
+    raise ConfigError(f"{key}={value!r}: {allowed}")
+
+
+def _fields(schema) -> list[str]:
+    return [f.name for f in dataclasses.fields(schema)]
+
+
+def unknown_key_message(key: str, value: Any, known: list[str]) -> str:
+    """One line for a key the schema does not have: the close spellings and why `+key` does not help."""
+    parent, _, leaf = key.rpartition(".")
+    close = difflib.get_close_matches(leaf, known, n=1)
+    hint = f"did you mean {parent + '.' if parent else ''}{close[0]}? " if close else ""
+    where = f"{parent}'s" if parent else "the top-level"
+    return (
+        f"unknown key {key} (value {value!r}): {hint}{where} keys are {', '.join(known)}. "
+        f"Hydra's hint '+{key}=...' would add a key nothing reads, so motorsweep rejects it too"
+    )
+
+
+def _check_keys(node: Any, schema, prefix: str) -> None:
+    if not isinstance(node, dict):
+        return
+    known = _fields(schema)
+    for key, value in node.items():
+        if key not in known:
+            raise ConfigError(unknown_key_message(f"{prefix}{key}", value, known))
+
+
+def _positive(cfg: dict, key: str, optional: bool = False, zero_ok: bool = False, integer: bool = True):
+    node = cfg
+    *parents, leaf = key.split(".")
+    for p in parents:
+        node = node.get(p) or {}
+    value = node.get(leaf)
+    if value is None and optional:
+        return
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    ok = ok and (value >= 0 if zero_ok else value > 0) and (not integer or float(value).is_integer())
+    if not ok:
+        what = ("an integer" if integer else "a number") + (" >= 0" if zero_ok else " > 0")
+        _fail(key, value, f"must be {what}" + (" or null" if optional else ""))
+
+
+def _choice(key: str, value: Any, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        _fail(key, value, f"must be one of {', '.join(allowed)}")
+
+
+def conv_min_window(model_cfg: dict) -> int:
+    """The smallest window a model accepts, from its config alone (no torch): unpadded convolutions of
+    `kernels`/`strides` need (L-1)*s + k samples per layer, counted back from one output sample; models
+    without convolutions take any window. The same rule as `motorsweep.models.min_window` (tested)."""
+    kernels, strides = model_cfg.get("kernels"), model_cfg.get("strides")
+    if not kernels or not strides or len(kernels) != len(strides):
+        return 1
+    length = 1
+    for k, s in zip(reversed(list(kernels)), reversed(list(strides)), strict=True):
+        length = (length - 1) * int(s) + int(k)
+    return length
+
+
+def check_store(uri: str | None, timeout_s: float = 2.0) -> None:
+    """A tracking store that cannot work, found before a run opens: a SQLite file that is not a
+    database (named), an `http(s)://` server that does not answer (its URI named). ConfigError."""
+    import sqlite3
+    import urllib.error
+    import urllib.request
+
+    from motorsweep import paths
+
+    uri = str(uri) if uri else paths.default_tracking_uri()
+    if uri.startswith("sqlite:///"):
+        path = uri[len("sqlite:///"):].split("?", 1)[0]
+        if path and path != ":memory:" and os.path.isfile(path) and os.path.getsize(path) > 0:
+            try:
+                with contextlib.closing(sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=5)) as con:
+                    con.execute("SELECT count(*) FROM sqlite_master").fetchone()
+            except sqlite3.DatabaseError as exc:
+                if "locked" in str(exc):
+                    return  # busy, not damaged: the store's retries deal with it
+                raise ConfigError(
+                    f"mlflow.tracking_uri={uri}: the file {path} is not a usable SQLite database ({exc}); "
+                    f"move it away (a new store is created) or point mlflow.tracking_uri elsewhere"
+                ) from None
+    elif uri.startswith(("http://", "https://")):
+        try:
+            urllib.request.urlopen(uri.rstrip("/") + "/health", timeout=timeout_s).close()
+        except urllib.error.HTTPError:
+            return  # something answered; MLflow's client says if it is not an MLflow server
+        except (urllib.error.URLError, OSError) as exc:
+            reason = getattr(exc, "reason", exc)
+            raise ConfigError(
+                f"mlflow.tracking_uri={uri}: the tracking server does not answer ({reason}); start it "
+                f"(mlflow server --host ... --port ...) or leave mlflow.tracking_uri unset for the local store"
+            ) from None
+
+
+def validate(cfg: dict, store: bool = True) -> None:
+    """Every check of a resolved run configuration that needs no data, torch or mlflow.
+
+    cfg: the plain dict of `resolved()`. Raises ConfigError (one line: key, value, what is allowed) for
+    an unknown key (a misspelling, or one added with `+`), a value out of range or not among the choices,
+    a window shorter than the model accepts (unless `skip_unsupported_window`), a dataset the dataset
+    module rejects (a missing recordings folder included), and, with `store`, an unusable tracking store.
+    """
+    _check_keys(cfg, RunConfig, "")
+    for group, schema in (("trainer", TrainerConfig), ("eval", EvalConfig), ("mlflow", MlflowConfig),
+                          ("debug", DebugConfig)):
+        _check_keys(cfg.get(group), schema, f"{group}.")
+    for key in ("model", "loss", "dataset"):
+        if not isinstance(cfg.get(key), dict) or not cfg[key].get("name"):
+            _fail(key, cfg.get(key), f"needs a config group choice, e.g. {key}=NAME (conf/{key}/NAME.yaml)")
+    t = cfg["trainer"]
+    _choice("trainer.optimizer", t.get("optimizer"), ("adam", "sgd"))
+    _choice("trainer.lr_schedule", t.get("lr_schedule"), ("none", "cosine", "plateau"))
+    _positive(cfg, "trainer.lr", integer=False)
+    _positive(cfg, "trainer.momentum", zero_ok=True, integer=False)
+    _positive(cfg, "trainer.weight_decay", zero_ok=True, integer=False)
+    _positive(cfg, "trainer.grad_clip", optional=True, integer=False)
+    for key in ("batch_size", "epochs", "train_stride"):
+        _positive(cfg, f"trainer.{key}")
+    _positive(cfg, "trainer.patience", zero_ok=True)
+    _positive(cfg, "trainer.num_workers", zero_ok=True)
+    for key in ("windows_per_epoch", "val_windows", "threads"):
+        _positive(cfg, f"trainer.{key}", optional=True)
+    device = str(t.get("device"))
+    if not re.fullmatch(r"auto|cpu|cuda(:\d+)?|mps", device):
+        _fail("trainer.device", t.get("device"), "must be auto, cpu, cuda, cuda:N or mps")
+    e = cfg["eval"]
+    splits = e.get("splits") or []
+    if not splits or any(s not in ("train", "val", "test") for s in splits):
+        _fail("eval.splits", splits, "must be a non-empty list of train, val, test, e.g. eval.splits=[test]")
+    for key in ("step", "batch_size", "sc_stride"):
+        _positive(cfg, f"eval.{key}")
+    _positive(cfg, "eval.margin", zero_ok=True)
+    _positive(cfg, "eval.max_experiments", optional=True)
+    _positive(cfg, "eval.figure_seconds", integer=False)
+    if not (isinstance(e.get("sc_window"), int) and e["sc_window"] >= 2):
+        _fail("eval.sc_window", e.get("sc_window"), "must be an integer >= 2 (samples)")
+    _positive(cfg, "window")
+    _positive(cfg, "seed", zero_ok=True)
+    _choice("target", cfg.get("target"), (*TARGETS, "all"))
+    _choice("mode", cfg.get("mode"), ("train", "evaluate"))
+    if cfg["mode"] == "evaluate" and not cfg.get("init_from"):
+        _fail("init_from", cfg.get("init_from"), "mode=evaluate needs init_from=<MLflow run id> of the run to score")
+    if not str(cfg["mlflow"].get("experiment") or "").strip():
+        _fail("mlflow.experiment", cfg["mlflow"].get("experiment"), "must be a non-empty name")
+    smallest = conv_min_window(cfg["model"])
+    if cfg["window"] < smallest and not cfg.get("skip_unsupported_window"):
+        _fail("window", cfg["window"], f"model {cfg['model']['name']} needs window >= {smallest} "
+              f"(its unpadded convolutions); see {REFERENCE}, section Models")
+    _check_dataset(cfg["dataset"])
+    if store:
+        check_store(cfg["mlflow"].get("tracking_uri"))
+
+
+def _check_dataset(dataset_cfg: dict) -> None:
+    """The dataset module's own checks of the config (no data is read or made); for recordings, also
+    that the folder exists and holds files."""
+    from motorsweep.data.generate import dataset_config
+    from motorsweep.data.store import DatasetError
+
+    try:
+        typed = dataset_config(dataset_cfg)
+        if getattr(typed, "kind", None) == "recordings":
+            from motorsweep.data import recordings
+
+            recordings.source_files(typed)
+    except DatasetError as exc:  # DatasetConfigError included: already one line naming the key
+        raise ConfigError(str(exc).splitlines()[0]) from None
+
+
+def validate_groups(cfg: dict) -> None:
+    """The model and loss groups against their dataclasses (unknown keys, types, values). Imports torch."""
+    from motorsweep.losses import make_loss
+    from motorsweep.models import min_window
+
+    try:
+        min_window(cfg["model"])
+        make_loss(cfg["loss"])
+    except ValueError as exc:
+        raise ConfigError(str(exc).splitlines()[0]) from None
 
 
 def register() -> None:
