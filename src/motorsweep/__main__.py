@@ -132,7 +132,7 @@ def main() -> None:
             _say(problems[:MAX_LISTED])
             if len(problems) > MAX_LISTED:
                 _say([f"... and {len(problems) - MAX_LISTED} more problems"])
-            print(f"(python -m motorsweep --help lists the groups; docs/reference.md explains the values)",
+            print("(python -m motorsweep --help lists the groups; docs/reference.md explains the values)",
                   file=sys.stderr)
             sys.exit(USAGE_EXIT)
     _hydra_main()
@@ -177,9 +177,9 @@ def later_error(exc: BaseException) -> str | None:
     if isinstance(exc, ConnectionError) or "Max retries exceeded" in text or "Connection refused" in text:
         return f"tracking store unreachable: {text.splitlines()[0]}"
     if "file is not a database" in text or "database disk image is malformed" in text:
-        from motorsweep.tracking import store
-
         import mlflow
+
+        from motorsweep.tracking import store
 
         return (f"the MLflow store {store.sqlite_path(mlflow.get_tracking_uri())} is not a usable SQLite "
                 f"database ({text.splitlines()[0][:200]})")

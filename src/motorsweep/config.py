@@ -10,11 +10,11 @@ modules (each model and loss has its own dataclass), checked by `validate_groups
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import difflib
 import hashlib
 import json
-import contextlib
 import math
 import os
 import re
@@ -196,7 +196,7 @@ def check_store(uri: str | None, timeout_s: float = 2.0) -> None:
             reason = getattr(exc, "reason", exc)
             raise ConfigError(
                 f"mlflow.tracking_uri={uri}: the tracking server does not answer ({reason}); start it "
-                f"(mlflow server --host ... --port ...) or leave mlflow.tracking_uri unset for the local store"
+                f"(mlflow server --host ... --port ...) or leave mlflow.tracking_uri unset (local store)"
             ) from None
 
 
@@ -247,7 +247,7 @@ def validate(cfg: dict, store: bool = True) -> None:
     _choice("target", cfg.get("target"), (*TARGETS, "all"))
     _choice("mode", cfg.get("mode"), ("train", "evaluate"))
     if cfg["mode"] == "evaluate" and not cfg.get("init_from"):
-        _fail("init_from", cfg.get("init_from"), "mode=evaluate needs init_from=<MLflow run id> of the run to score")
+        _fail("init_from", cfg.get("init_from"), "mode=evaluate needs init_from=<run id> of the run to score")
     if not str(cfg["mlflow"].get("experiment") or "").strip():
         _fail("mlflow.experiment", cfg["mlflow"].get("experiment"), "must be a non-empty name")
     smallest = conv_min_window(cfg["model"])

@@ -2,7 +2,8 @@
 
   store   configure(tracking_uri) -> uri, ensure_experiment(name) -> id, tag names, SQLite retries
   runs    RunLogger (one job's run), flatten_config, git_commit, previous_runs (resume), runs_frame,
-          metric_history, download, load_model
+          metric_history, download, load_model, key_params,
+          log_dataset_input (the Dataset column), log_torch_model (the Models column)
   sweep   SweepCallback (Hydra: one parent run per multirun), parent_run_id(sweep_dir)
 
 Typical job:
@@ -29,7 +30,10 @@ from motorsweep.tracking.runs import (  # noqa: E402
     flatten_config,
     git_commit,
     is_stale,
+    key_params,
     load_model,
+    log_dataset_input,
+    log_torch_model,
     mark_stale,
     metric_history,
     previous_runs,
@@ -54,6 +58,7 @@ __all__ = [
     "CONFIG_HASH_TAG", "FAILURE_TAG", "HEARTBEAT_TAG", "HOST_TAG", "KIND_TAG", "PARENT_ENV", "PARENT_FILE",
     "PARENT_TAG", "PID_TAG", "STALE_AFTER_S", "STALE_REASON", "SWEEP_TAG", "RunLogger", "SweepCallback",
     "configure", "default_tags", "download", "ensure_experiment", "failure_summary", "flatten_config",
-    "git_commit", "is_stale", "load_model", "mark_stale", "metric_history", "parent_run_id",
+    "git_commit", "is_stale", "key_params", "load_model", "log_dataset_input",
+    "log_torch_model", "mark_stale", "metric_history", "parent_run_id",
     "previous_runs", "retry_locked", "runs_frame",
 ]

@@ -108,9 +108,31 @@ def git_commit() -> str | None:
     return commit if result.returncode == 0 and commit else None
 
 
+# What the MLflow UI's Source column shows for every motorsweep run (with the git commit beside it).
+SOURCE_NAME = "python -m motorsweep"
+
+# The few configuration keys the runs table shows as params (the whole config is the config.json
+# artifact, and the motorsweep.* tags carry model, window, loss, dataset, target and seed).
+KEY_PARAMS = (
+    "model.name", "window", "target", "loss.name", "dataset.name", "seed", "mode", "init_from",
+    "trainer.optimizer", "trainer.lr", "trainer.batch_size", "trainer.epochs", "trainer.windows_per_epoch",
+    "trainer.lr_schedule", "eval.max_experiments",
+)
+
+
+def key_params(cfg: Mapping) -> dict[str, str]:
+    """The run's meaningful hyperparameters (KEY_PARAMS) as flat params, keys that are absent left out.
+
+    The runs table stays readable (15 columns rather than ~140); `config.json` holds everything."""
+    flat = flatten_config(cfg)
+    return {k: flat[k] for k in KEY_PARAMS if k in flat}
+
+
 def default_tags() -> dict[str, str]:
-    """Tags every motorsweep run carries: who records it (host, pid: for stale detection) and the code."""
-    tags = {HOST_TAG: hostname(), PID_TAG: str(os.getpid()), VERSION_TAG: __version__}
+    """Tags every motorsweep run carries: who records it (host, pid: for stale detection), the code
+    (`mlflow.source.*`, read by the MLflow UI's Source column)."""
+    tags = {HOST_TAG: hostname(), PID_TAG: str(os.getpid()), VERSION_TAG: __version__,
+            "mlflow.source.name": SOURCE_NAME, "mlflow.source.type": "LOCAL"}
     commit = git_commit()
     if commit:
         tags[GIT_TAG] = commit
@@ -258,6 +280,55 @@ class RunLogger:
         return f"runs:/{self.run_id}/{name}"
 
     download = staticmethod(download)
+
+
+DATA_CONTEXT_TAG = "mlflow.data.context"  # MLflow's own input tag: train / val / test in the UI
+
+
+def log_dataset_input(run: RunLogger, ds: Any, contexts: tuple[str, ...] = ("train", "val", "test")) -> None:
+    """Record a stored dataset as the run's inputs (the MLflow UI's Dataset column), one per split that
+    has experiments: name `<dataset>-<split>`, digest = the dataset's hash (12 hex), source = its folder,
+    context = the split. MLflow keeps one context per (name, digest) in a run, hence a name per split.
+
+    ds: a `motorsweep.data.StoredDataset` (`.manifest["name"]`, `.hash`, `.path`, `.experiment_ids`)."""
+    from mlflow.data.dataset_source_registry import resolve_dataset_source
+    from mlflow.data.meta_dataset import MetaDataset
+    from mlflow.entities import DatasetInput, InputTag
+
+    source = resolve_dataset_source(str(ds.path))
+    inputs = []
+    for split in contexts:
+        if not ds.experiment_ids(split):
+            continue
+        entity = MetaDataset(source, name=f"{ds.manifest['name']}-{split}", digest=ds.hash[:12])
+        inputs.append(DatasetInput(entity._to_mlflow_entity(), tags=[InputTag(DATA_CONTEXT_TAG, split)]))
+    if inputs:
+        retry_locked(run._client.log_inputs, run.run_id, datasets=inputs)
+
+
+def log_torch_model(run: RunLogger, model: Any, spec: Mapping[str, Any], example: Any) -> str:
+    """The trained module as an MLflow model `model` of the run (the UI's Models column; loads with
+    `mlflow.pytorch.load_model("runs:/<run id>/model")`), with a signature and an input example.
+
+    model: a torch module (a CPU copy is stored, so it loads anywhere); spec: the model's spec dict,
+    stored with it as metadata; example: float32 array (B, C_in, W) of normalised inputs. About a
+    second on CPU (pickle, MLmodel and requirement files, the signature from one forward pass)."""
+    import copy
+
+    t0 = time.perf_counter()
+    import numpy as np
+    import torch
+    from mlflow.models import infer_signature
+
+    cpu = copy.deepcopy(model).cpu().eval()
+    example = np.ascontiguousarray(example, dtype=np.float32)
+    with torch.no_grad():
+        output = cpu(torch.from_numpy(example)).numpy()
+    metadata = {k: json.dumps(v) if isinstance(v, (dict, list)) else v for k, v in spec.items()}
+    uri = run.log_model(cpu, "model", signature=infer_signature(example, output), input_example=example,
+                        metadata=metadata)
+    run.log_metrics({"cost/log_model_s": time.perf_counter() - t0})
+    return uri
 
 
 # -- resume

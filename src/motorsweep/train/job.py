@@ -189,7 +189,8 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
     with tracking.RunLogger(
         experiment_id, run_name(cfg), tags, parent_run_id=tracking.parent_run_id(sweep_dir)
     ) as run:
-        run.log_params(tracking.flatten_config(cfg))
+        run.log_params(tracking.key_params(cfg))
+        tracking.log_dataset_input(run, ds)
         run.log_metrics({"n_params": float(n_params)})
         run.log_dict(cfg, "config.json")
         log(f"run {run.run_id}: {run_name(cfg)} on {device}, {n_params:,} parameters, dataset {ds.path.name}")
@@ -253,6 +254,8 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
             (Path(tmp) / "spec.json").write_text(json.dumps(spec, indent=1))
             run.log_artifact(Path(tmp) / "state_dict.pt", "model")
             run.log_artifact(Path(tmp) / "spec.json", "model")
+            x0 = ds.load(ds.experiment_ids("train")[0])[: cfg["window"], channel_index(list(INPUTS))]
+            tracking.log_torch_model(run, model, spec, normaliser.transform(x0, INPUTS).T[None])
             normaliser.save(Path(tmp) / NORMALISER)
             run.log_artifact(Path(tmp) / NORMALISER)
 
