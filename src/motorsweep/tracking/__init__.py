@@ -21,6 +21,7 @@ os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 os.environ.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")
 
 from motorsweep.tracking.runs import (  # noqa: E402
+    KEY_PARAMS,
     STALE_AFTER_S,
     STALE_REASON,
     RunLogger,
@@ -55,7 +56,8 @@ from motorsweep.tracking.store import (  # noqa: E402
 from motorsweep.tracking.sweep import PARENT_ENV, PARENT_FILE, SweepCallback, parent_run_id  # noqa: E402
 
 __all__ = [
-    "CONFIG_HASH_TAG", "FAILURE_TAG", "HEARTBEAT_TAG", "HOST_TAG", "KIND_TAG", "PARENT_ENV", "PARENT_FILE",
+    "CONFIG_HASH_TAG", "KEY_PARAMS", "FAILURE_TAG", "HEARTBEAT_TAG", "HOST_TAG", "KIND_TAG", "PARENT_ENV",
+    "PARENT_FILE",
     "PARENT_TAG", "PID_TAG", "STALE_AFTER_S", "STALE_REASON", "SWEEP_TAG", "RunLogger", "SweepCallback",
     "configure", "default_tags", "download", "ensure_experiment", "failure_summary", "flatten_config",
     "git_commit", "is_stale", "key_params", "load_model", "log_dataset_input",

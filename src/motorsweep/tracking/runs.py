@@ -16,6 +16,7 @@ import re
 import sqlite3
 import subprocess
 import time
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -295,7 +296,9 @@ def log_dataset_input(run: RunLogger, ds: Any, contexts: tuple[str, ...] = ("tra
     from mlflow.data.meta_dataset import MetaDataset
     from mlflow.entities import DatasetInput, InputTag
 
-    source = resolve_dataset_source(str(ds.path))
+    with warnings.catch_warnings():  # "can be interpreted in multiple ways": both are the local folder
+        warnings.simplefilter("ignore", UserWarning)
+        source = resolve_dataset_source(str(ds.path))
     inputs = []
     for split in contexts:
         if not ds.experiment_ids(split):

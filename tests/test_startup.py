@@ -1,0 +1,129 @@
+"""A new user's wrong commands: each is one line naming key, value and what is allowed, exit code 2, in
+under 3 s (checked before torch, mlflow, data or the store are touched); later errors are one line too."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import REPO
+
+FAST = ["dataset=tiny", "trainer=smoke", "eval.max_experiments=1", "eval.step=4"]
+
+
+def motorsweep(args: list[str], home: Path, timeout: float = 300, **env):
+    """`python -m motorsweep ARGS` in a fresh process: (CompletedProcess, wall seconds)."""
+    full_env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    full_env.update(MOTORSWEEP_HOME=str(home), PYTHONUNBUFFERED="1", **env)
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "motorsweep", *args], cwd=REPO, env=full_env,
+                          capture_output=True, text=True, timeout=timeout)
+    return proc, time.perf_counter() - t0
+
+
+def error_lines(proc: subprocess.CompletedProcess) -> list[str]:
+    return [ln for ln in proc.stderr.splitlines() if ln.startswith("error: ")]
+
+
+CASES = [
+    # (overrides, words the one line must hold)
+    (["model=cnn_shallow", "window=20"], ["window=20", "cnn_shallow needs window >= 52"]),
+    (["dataset=recordings"], ["no recordings folder", "dataset.path='recordings'"]),
+    (["trainer.epoch=3"], ["unknown key trainer.epoch", "did you mean trainer.epochs", "+trainer.epoch"]),
+    (["+trainer.epoch=3"], ["unknown key trainer.epoch", "did you mean trainer.epochs"]),
+    (["+verify=true"], ["unknown key verify", "top-level keys are"]),
+    (["trainer.batch_size=0"], ["trainer.batch_size=0", "must be an integer > 0"]),
+    (["trainer.lr=-1"], ["trainer.lr=-1.0", "must be a number > 0"]),
+    (["trainer.epochs=0"], ["trainer.epochs=0", "> 0"]),
+    (["trainer.optimizer=adamw"], ["trainer.optimizer='adamw'", "adam, sgd"]),
+    (["window=0"], ["window=0", "must be an integer > 0"]),
+    (["window=abc"], ["window=abc", "could not be converted to Integer"]),
+    (["target=i_x"], ["target='i_x'", "i_d, i_q, torque, all"]),
+    (["mode=score"], ["mode='score'", "train, evaluate"]),
+    (["mode=evaluate"], ["init_from", "mode=evaluate needs init_from"]),
+    (["eval.splits=[tset]"], ["eval.splits", "train, val, test"]),
+    (["eval.step=0"], ["eval.step=0"]),
+    (["dataset.n_experiments=0"], ["dataset.n_experiments=0", "at least 1"]),
+    (["model=nope"], ["model=nope", "available:", "encdec_diag_birnn_skip"]),
+    (["loss=l1"], ["loss=l1", "mse, tv_mse"]),
+    (["mlflow.tracking_uri=http://127.0.0.1:9"], ["http://127.0.0.1:9", "does not answer"]),
+]
+
+
+@pytest.mark.parametrize("overrides,words", CASES, ids=[" ".join(c[0]) for c in CASES])
+def test_a_wrong_command_is_one_line_exit_2_in_under_3_s(tmp_path, overrides, words):
+    proc, seconds = motorsweep([*overrides], tmp_path)
+    lines = error_lines(proc)
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    for word in words:
+        assert word in lines[0], lines[0]
+    assert seconds < 3.0, f"{seconds:.2f} s"
+    assert not (tmp_path / "mlflow.db").exists() and not (tmp_path / "data").exists()  # nothing was made
+
+
+def test_a_multirun_lists_every_bad_job_before_any_starts(tmp_path):
+    proc, seconds = motorsweep(["-m", "model=cnn_deep", "window=20,64,30"], tmp_path)
+    lines = error_lines(proc)
+    assert proc.returncode == 2 and len(lines) == 2, proc.stderr
+    assert "window=20" in lines[0] and "window=30" in lines[1] and "needs window >= 64" in lines[1]
+    assert not (tmp_path / "mlflow.db").exists() and not (tmp_path / "multirun").exists()
+    assert seconds < 3.0
+
+
+def test_a_sweep_file_is_checked_job_by_job(tmp_path):
+    proc, _ = motorsweep(["+sweep=demo", "trainer.lr=0"], tmp_path)
+    assert proc.returncode == 2 and len(error_lines(proc)) == 1  # one problem, shared by the 14 jobs
+    assert "trainer.lr=0" in error_lines(proc)[0]
+
+
+def test_hydra_full_error_keeps_the_traceback(tmp_path):
+    proc, _ = motorsweep(["trainer.epoch=3"], tmp_path, HYDRA_FULL_ERROR="1")
+    assert proc.returncode != 0 and "Traceback" in proc.stderr
+
+
+def test_a_corrupt_store_is_named(tmp_path):
+    db = tmp_path / "mlflow.db"
+    db.write_bytes(b"this is not a database" * 100)
+    proc, seconds = motorsweep(["model=ffnn_shallow", "window=20"], tmp_path)
+    lines = error_lines(proc)
+    assert proc.returncode == 2 and len(lines) == 1 and str(db) in lines[0], proc.stderr
+    assert "not a usable SQLite database" in lines[0] and seconds < 3.0
+
+
+def test_a_damaged_dataset_found_later_is_one_line_exit_2(home, tmp_path):
+    shutil.copytree(home / "data", tmp_path / "data")
+    victim = sorted((tmp_path / "data").glob("tiny-*/exp*.npy"))[0]
+    victim.write_bytes(victim.read_bytes()[:1000])  # truncated
+    proc, _ = motorsweep(["model=ffnn_shallow", "window=20", *FAST], tmp_path)
+    lines = error_lines(proc)
+    assert proc.returncode == 2 and len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert victim.parent.name in lines[0]
+
+
+def test_a_failed_single_run_exits_non_zero(home, tmp_path):
+    store = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    args = ["model=ffnn_shallow", "window=20", "debug.nan_at_step=2", f"mlflow.tracking_uri={store}", *FAST]
+    proc, _ = motorsweep(args, home)
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert "failed: training loss is nan" in error_lines(proc)[0]
+
+
+def test_window_rule_without_torch_matches_the_models():
+    from omegaconf import OmegaConf
+
+    from motorsweep.config import conv_min_window
+    from motorsweep.models import MODELS, default_config, min_window
+
+    for key in MODELS:
+        cfg = OmegaConf.to_container(default_config(key))
+        assert conv_min_window(cfg) == min_window(cfg), key
+        cfg.update(kernels=[5, 3], strides=[2, 1], channels=[8, 8]) if "kernels" in cfg else None
+        if "kernels" in cfg:
+            assert conv_min_window(cfg) == min_window(cfg), key
