@@ -2,7 +2,7 @@
 
     python bench/bench_sim.py [--batch 32] [--duration 60] [--threads 2] [--paper-chunk]
 
-Prints (does not assert) the figures issue 2 asks for:
+Prints (does not assert) the figures of the README's Benchmarks table:
   * cold JIT compile time (a subprocess with an empty numba cache) and the warm first call (cache load);
   * motor-s per wall-s on one chunk, 1 thread and `--threads` threads, excluding the compile; also
     motor-s per CPU-s, which stays meaningful when other jobs share the cores (the load average is shown);

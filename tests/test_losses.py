@@ -1,4 +1,4 @@
-"""The losses on hand-computed tensors (SPEC section 6): mse, tv_mse, its floor and normalisation."""
+"""The losses on hand-computed tensors (docs/reference.md §6): mse, tv_mse, its floor and normalisation."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Metrics and signal complexity on hand-computed examples (SPEC section 7)."""
+"""Metrics and signal complexity on hand-computed examples (docs/reference.md §7)."""
 
 from __future__ import annotations
 

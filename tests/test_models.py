@@ -1,4 +1,4 @@
-"""The 14 models of SPEC section 5: published parameter counts, shapes over the paper's window sweep,
+"""The 14 models of docs/reference.md §5: published parameter counts, shapes over the paper's window sweep,
 multi-output, config validation and the Table 1 description."""
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from motorsweep.models import (
     summarize,
 )
 
-# (window the count is published at, count for one output channel); SPEC section 5
+# (window the count is published at, count for one output channel); docs/reference.md §5
 PUBLISHED = {
     "ffnn_shallow": (25, 734_209),
     "ffnn_deep": (20, 751_617),
@@ -65,7 +65,7 @@ def test_ffnn_counts_follow_the_window(window):
 
 
 def test_the_paper_prints_the_ffnn_counts_swapped():
-    # SPEC: the paper's 751,617 (Shallow) is the Deep FFNN at W=20; its 1,118,209 (Deep) the Shallow at W=150
+    # §9: the paper's 751,617 (Shallow) is the Deep FFNN at W=20; its 1,118,209 (Deep) the Shallow at W=150
     assert n_params(build_model({"name": "ffnn_shallow"}, 150)) == 1_118_209
 
 

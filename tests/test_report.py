@@ -332,7 +332,7 @@ def test_table4_dashes_then_sensor_runs(tmp_path):
     out = tmp_path / "rep"
     build_report(load_runs(filled.uri), out)
     text = (out / "table4.md").read_text()
-    assert "run the `finetune` sweep (needs the sensor-domain dataset, issue 6)" in text
+    assert "run the `finetune` sweep (needs the sensor-domain dataset, dataset=sensor)" in text
     assert all(cells[1:] == ["—"] * 8 for cells in md_rows(out / "table4.md").values())
 
     source = "0" * 32  # the simulation run the weights came from
@@ -375,7 +375,7 @@ def test_table4_dashes_then_sensor_runs(tmp_path):
         assert float(rows[name]["Simulated model MAE"]) == 10.5
         assert float(rows[name]["Fine-tuned model SMAPE (%)"]) == 3.5
         assert float(rows[name]["Fine-tuned model R²"]) == pytest.approx(0.65, rel=1e-12)
-    assert "issue 6" not in (out / "table4.md").read_text()  # no "missing" note now
+    assert "needs the sensor-domain dataset" not in (out / "table4.md").read_text()  # no "missing" note now
     # The sensor runs feed neither Table 2 nor Table 3.
     assert rows_of(out / "table3.csv")["i_d (A)"]["TV-weighted MSE loss Seeds"] == "1"
     assert rows_of(out / "table2.csv")["DiagBiRNN-Skip"]["Window"] == ""

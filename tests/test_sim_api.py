@@ -115,7 +115,7 @@ def test_profiles_follow_the_spec():
         for t, v, amp in ((t_s, v_s, w_max), (t_l, v_l, p.load_max_frac * tn)):
             assert t[0] == 0.0 and v[0] == 0.0 and t[-1] >= 120.0
             assert np.all(np.abs(v) <= amp)
-            # knots alternate end-of-ramp / end-of-hold; set-point count and durations as SPEC
+            # knots alternate end-of-ramp / end-of-hold; set-point count and durations as reference §2
             ramps, holds = np.diff(t)[0::2], np.diff(t)[1::2]
             assert np.all((ramps >= p.ramp_min_s) & (ramps <= p.ramp_max_s))
             assert np.all((holds >= p.hold_min_s) & (holds <= p.hold_max_s))

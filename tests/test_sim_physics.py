@@ -1,4 +1,4 @@
-"""Physics checks of the simulator (SPEC section 2, last paragraph), on short runs.
+"""Physics checks of the simulator (docs/reference.md §2, last paragraph), on short runs.
 
 Steady-state torque balance and speed tracking; voltage and current limits over whole profiles, braking
 above base speed included; power balance of the plant; determinism; compiled vs pure-Python kernel.

@@ -1,4 +1,4 @@
-# Recordings you bring (SPEC section 3): a folder of files, one experiment each (.mat, .csv, .parquet).
+# Recordings you bring (docs/reference.md §3): a folder of files, one experiment each (.mat, .csv, .parquet).
 # Map every channel to a column of your files: stored = raw * scale + offset (units: V, A, electrical
 # rad/s, N*m). Example overrides for speed in Hz and torque in % of Tn = 25 N*m:
 #   dataset.columns.omega_r.column="n [Hz]" dataset.columns.omega_r.scale=6.283185307179586

@@ -1,4 +1,4 @@
-# The sensor-domain surrogate (SPEC section 3): one fixed "real" motor, 10 operating conditions x 120 s,
+# The sensor-domain surrogate (docs/reference.md §3): one fixed "real" motor, 10 operating conditions x 120 s,
 # the measurement chain of a test bench. Stages in their fixed order (motorsweep/data/sensor.py):
 # motor, thermal, dead_time (in the plant) -> current_sensors, current_noise, current_adc,
 # speed_encoder, torque, spikes (on the logged samples). Switch one off: dataset.sensors.spikes.enabled=false

@@ -1,2 +1,2 @@
-# Mean squared error on normalised targets (SPEC section 6). No options.
+# Mean squared error on normalised targets (docs/reference.md §6). No options.
 name: mse

@@ -1,4 +1,4 @@
-# Total-variation-weighted MSE (the paper's TV-WeightMSE, SPEC section 6); formula in motorsweep.losses.tv_mse.
+# Total-variation-weighted MSE (the paper's TV-WeightMSE, docs/reference.md §6); formula in motorsweep.losses.tv_mse.
 # floor: 0 and normalise: false give the paper's raw formula.
 name: tv_mse
 # Lower bound of a window's TV weight, in normalised target units (targets span (-1, 1)):

@@ -1,4 +1,4 @@
-# Deep CNN (SPEC section 5, family cnn).
+# Deep CNN (docs/reference.md §5, family cnn).
 # Mirrors CNNDeepConfig in src/motorsweep/models/registry.py (same keys and defaults).
 name: cnn_deep
 channels: [64, 128, 256, 256]

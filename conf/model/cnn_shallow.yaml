@@ -1,4 +1,4 @@
-# Shallow CNN (SPEC section 5, family cnn).
+# Shallow CNN (docs/reference.md §5, family cnn).
 # Mirrors CNNConfig in src/motorsweep/models/registry.py (same keys and defaults).
 name: cnn_shallow
 channels: [64, 128, 256]

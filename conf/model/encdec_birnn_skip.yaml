@@ -1,4 +1,4 @@
-# BiRNN-Skip (SPEC section 5, family encdec).
+# BiRNN-Skip (docs/reference.md §5, family encdec).
 # Mirrors EncDecBiRNNSkipConfig in src/motorsweep/models/registry.py (same keys and defaults).
 name: encdec_birnn_skip
 channels: [32, 64, 128, 256]

@@ -1,4 +1,4 @@
-# Deep EncDec (SPEC section 5, family encdec).
+# Deep EncDec (docs/reference.md §5, family encdec).
 # Mirrors EncDecDeepConfig in src/motorsweep/models/registry.py (same keys and defaults).
 name: encdec_deep
 channels: [32, 64, 128, 256, 512]

@@ -1,4 +1,4 @@
-# DiagBiRNN-Skip (SPEC section 5, family encdec).
+# DiagBiRNN-Skip (docs/reference.md §5, family encdec).
 # Mirrors EncDecDiagBiRNNSkipConfig in src/motorsweep/models/registry.py (same keys and defaults).
 name: encdec_diag_birnn_skip
 channels: [32, 64, 128, 256]

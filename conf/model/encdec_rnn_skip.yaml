@@ -1,4 +1,4 @@
-# RNN-Skip (SPEC section 5, family encdec).
+# RNN-Skip (docs/reference.md §5, family encdec).
 # Mirrors EncDecRNNSkipConfig in src/motorsweep/models/registry.py (same keys and defaults).
 name: encdec_rnn_skip
 channels: [32, 64, 128, 256]

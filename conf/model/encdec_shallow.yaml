@@ -1,4 +1,4 @@
-# Shallow EncDec (SPEC section 5, family encdec).
+# Shallow EncDec (docs/reference.md §5, family encdec).
 # Mirrors EncDecConfig in src/motorsweep/models/registry.py (same keys and defaults).
 name: encdec_shallow
 channels: [32, 64, 128, 256]

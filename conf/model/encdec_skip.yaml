@@ -1,4 +1,4 @@
-# Skip (SPEC section 5, family encdec).
+# Skip (docs/reference.md §5, family encdec).
 # Mirrors EncDecSkipConfig in src/motorsweep/models/registry.py (same keys and defaults).
 name: encdec_skip
 channels: [32, 64, 128, 256]

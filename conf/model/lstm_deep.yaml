@@ -1,4 +1,4 @@
-# Deep LSTM (SPEC section 5, family lstm).
+# Deep LSTM (docs/reference.md §5, family lstm).
 # Mirrors LSTMDeepConfig in src/motorsweep/models/registry.py (same keys and defaults).
 name: lstm_deep
 hidden_size: 32

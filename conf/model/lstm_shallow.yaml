@@ -1,4 +1,4 @@
-# Shallow LSTM (SPEC section 5, family lstm).
+# Shallow LSTM (docs/reference.md §5, family lstm).
 # Mirrors LSTMConfig in src/motorsweep/models/registry.py (same keys and defaults).
 name: lstm_shallow
 hidden_size: 32

@@ -1,4 +1,4 @@
-# Deep RNN (SPEC section 5, family rnn).
+# Deep RNN (docs/reference.md §5, family rnn).
 # Mirrors RNNDeepConfig in src/motorsweep/models/registry.py (same keys and defaults).
 name: rnn_deep
 hidden_size: 32

@@ -1,4 +1,4 @@
-# Shallow RNN (SPEC section 5, family rnn).
+# Shallow RNN (docs/reference.md §5, family rnn).
 # Mirrors RNNConfig in src/motorsweep/models/registry.py (same keys and defaults).
 name: rnn_shallow
 hidden_size: 32

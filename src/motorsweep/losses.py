@@ -1,4 +1,4 @@
-"""Training losses (SPEC section 6): `mse` and the total-variation-weighted `tv_mse`.
+"""Training losses (docs/reference.md §6): `mse` and the total-variation-weighted `tv_mse`.
 
 Every loss has the signature ``loss(pred, y_window) -> scalar tensor`` and works with every model:
 

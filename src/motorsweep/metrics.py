@@ -1,4 +1,4 @@
-"""Evaluation metrics and signal complexity (SPEC section 7), numpy, in physical units.
+"""Evaluation metrics and signal complexity (docs/reference.md §7), numpy, in physical units.
 
 Everything here takes ground truth and prediction *after* de-normalisation (A for currents, N*m for
 torque) as 1-D arrays of the scored time steps of one target.

@@ -1,4 +1,4 @@
-"""The signals every dataset carries (SPEC section 1): names, units, model inputs and targets."""
+"""The signals every dataset carries (docs/reference.md §1): names, units, model inputs and targets."""
 
 from __future__ import annotations
 

@@ -59,7 +59,7 @@ class SplitFractions:
 
 @dataclass
 class SimDatasetConfig:
-    """A simulated dataset: `n_experiments` runs of `duration_s` seconds each (SPEC section 2)."""
+    """A simulated dataset: `n_experiments` runs of `duration_s` seconds each (docs/reference.md §2)."""
 
     name: str = "sim"
     kind: str = "sim"
@@ -278,7 +278,7 @@ class Kind:
 
 KINDS: dict[str, Kind] = {
     "sim": Kind(SimDatasetConfig, _validate_sim, _describe_sim, _produce_sim),
-    # SPEC section 3
+    # docs/reference.md §3
     "recordings": Kind(recordings.RecordingsDatasetConfig, recordings.validate, recordings.describe,
                        recordings.produce, recordings.size),
     "sensor": Kind(sensor.SensorDatasetConfig, sensor.validate, sensor.describe, sensor.produce, sensor.size),

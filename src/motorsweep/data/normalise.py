@@ -1,4 +1,4 @@
-"""Per-channel scaling to (-1, 1) with the training split's min/max (SPEC section 4).
+"""Per-channel scaling to (-1, 1) with the training split's min/max (docs/reference.md §4).
 
 x_norm = (x - centre) / half_range, centre = (max + min) / 2, half_range = (max - min) / 2, so the
 training minimum maps to -1 and the maximum to +1; other splits may fall slightly outside.

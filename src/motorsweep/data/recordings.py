@@ -1,4 +1,4 @@
-"""Recordings a user brings (``kind: recordings``, SPEC section 3): a folder of files -> a dataset.
+"""Recordings a user brings (``kind: recordings``, docs/reference.md §3): a folder of files -> a dataset.
 
 One file is one experiment. Formats: ``.mat`` (MATLAB up to v7; variables as columns, or the fields of
 one struct), ``.csv`` (a header row of column names, then numbers), ``.parquet`` (needs pyarrow:

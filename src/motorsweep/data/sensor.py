@@ -1,4 +1,4 @@
-"""The sensor-domain surrogate (``kind: sensor``, SPEC section 3): a stand-in for the paper's 1207 s
+"""The sensor-domain surrogate (``kind: sensor``, docs/reference.md §3): a stand-in for the paper's 1207 s
 of recordings of a real 4 kW motor.
 
 What it is, in the order the numbers are made:

@@ -1,4 +1,4 @@
-"""The 14 networks of the paper (SPEC section 5) and their registry.
+"""The 14 networks of the paper (docs/reference.md §5) and their registry.
 
 `build_model(model_cfg, window, in_channels=3, out_channels=1)` is the only way the rest of motorsweep
 makes a model; `conf/model/<key>.yaml` holds each model's hyperparameters.

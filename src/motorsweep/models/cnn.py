@@ -1,4 +1,4 @@
-"""CNN benchmark (SPEC section 5, `cnn_*`) and the length arithmetic of unpadded convolutions."""
+"""CNN benchmark (docs/reference.md §5, `cnn_*`) and the length arithmetic of unpadded convolutions."""
 
 from __future__ import annotations
 

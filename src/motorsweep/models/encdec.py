@@ -1,4 +1,4 @@
-"""The paper's encoder-decoder family (SPEC section 5, the six `encdec_*` models) as one module.
+"""The paper's encoder-decoder family (docs/reference.md §5, the six `encdec_*` models) as one module.
 
 Encoder: unpadded Conv1d+ReLU layers, lengths W -> L_1 -> ... -> L_n (x_k: the output of layer k).
 Decoder: ConvTranspose1d layers mirroring the encoder back to length W, ReLU after all but the last.

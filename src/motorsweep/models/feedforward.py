@@ -1,4 +1,4 @@
-"""Feed-forward benchmark (SPEC section 5, `ffnn_shallow`, `ffnn_deep`): a window in, its middle value out."""
+"""Feed-forward benchmark (reference §5, `ffnn_shallow`, `ffnn_deep`): a window in, its middle value out."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""RNN and LSTM benchmarks (SPEC section 5, `rnn_*`, `lstm_*`): one prediction per time step."""
+"""RNN and LSTM benchmarks (docs/reference.md §5, `rnn_*`, `lstm_*`): one prediction per time step."""
 
 from __future__ import annotations
 

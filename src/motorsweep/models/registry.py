@@ -1,6 +1,6 @@
 """The model registry: the one place that maps a model key to its config, family, label and builder.
 
-`build_model(model_cfg, window, in_channels, out_channels)` builds any of the 14 models (SPEC section 5)
+`build_model(model_cfg, window, in_channels, out_channels)` builds any of the 14 models (docs/reference.md §5)
 from a mapping such as `conf/model/<key>.yaml`: `name: <key>` plus that model's hyperparameters. Each key
 has a dataclass holding its defaults (the yaml files mirror them); the mapping is merged onto it with
 OmegaConf structured configs, so a misspelt key or a wrong type fails here, naming the key.

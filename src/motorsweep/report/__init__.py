@@ -1,4 +1,4 @@
-"""The paper's tables and figures rebuilt from tracked runs (SPEC section 8): `python -m motorsweep.report`.
+"""The paper's tables and figures rebuilt from tracked runs (reference §8): `python -m motorsweep.report`.
 
   collect  load_runs(tracking_uri, experiment, parent, sweeps, filter_string) -> Selection of RunRecords
   tables   table1() .. table4(records) -> Table; to_markdown, to_latex, write_csv, write_table

@@ -41,7 +41,7 @@ BENCHMARKS = [k for k, e in MODELS.items() if e.family != "encdec"]
 ENCDECS = [k for k, e in MODELS.items() if e.family == "encdec"]
 METRICS = ("mae", "smape", "r2")
 METRIC_NAMES = {"mae": "MAE", "smape": "SMAPE (%)", "r2": "R²"}
-FINETUNE_HINT = "run the `finetune` sweep (needs the sensor-domain dataset, issue 6)"
+FINETUNE_HINT = "run the `finetune` sweep (needs the sensor-domain dataset, dataset=sensor)"
 
 
 # ---- cells ------------------------------------------------------------------------------------------------

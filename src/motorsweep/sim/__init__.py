@@ -4,8 +4,8 @@
     cfg = sim_config({"motor": {"J": 0.09}})
     x = simulate(cfg, seeds=[0, 1, 2], duration_s=60.0)   # (3, 15000, 9) float32, CHANNELS order
 
-Pieces: params.py (config tree, SPEC defaults), profiles.py (seeded references), kernel.py (numba: plant
-RK4 + controller + load + logger), simulate.py (batched API). SPEC section 2 is the reference.
+Pieces: params.py (config tree, §2 defaults), profiles.py (seeded references), kernel.py (numba: plant
+RK4 + controller + load + logger), simulate.py (batched API). docs/reference.md §2 is the reference.
 """
 
 from .params import (

@@ -1,6 +1,6 @@
 """The drive: indirect rotor-flux-oriented speed control with voltage-feedback field weakening.
 
-SPEC section 2. Sampled at 4 kHz (Ts = 250 us); the voltage computed at t_k is applied during the next
+docs/reference.md §2. Sampled at 4 kHz (Ts = 250 us); the voltage computed at t_k is applied during the next
 period (one-sample computation delay, handled by the kernel). The drive is tuned on the *nominal* motor
 (cfg.motor) even when the simulated plant differs (simulate(..., motors=...)).
 
@@ -18,7 +18,7 @@ One step at t_k, from the measured i_d, i_q (A, in the drive's own frame) and el
   6. dq current PIs, Kp = sigma Ls w_c, Ki = R' w_c (w_c = current_bw, R' = Rs + Rr (Lm/Lr)^2), with
      decoupling feed-forward (-omega_s sigma Ls i_q - (Lm/Lr) psi/tau_r, omega_s sigma Ls i_d +
      (Lm/Lr) omega_r psi); the voltage vector is scaled to 326.6 V, integrators frozen while limited.
-psi_est is used where SPEC writes psi_r*: equal in steady state, and orientation holds during flux
+psi_est is used where reference §2 writes psi_r*: equal in steady state, and orientation holds during flux
 transients.
 """
 

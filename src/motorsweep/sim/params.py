@@ -1,4 +1,4 @@
-"""Simulator configuration: a dataclass tree whose defaults are SPEC section 2's values.
+"""Simulator configuration: a dataclass tree whose defaults are the values of docs/reference.md §2.
 
 `sim_config(overrides)` merges a plain mapping onto the defaults with OmegaConf structured configs, so a
 misspelt key or a wrong type fails at once, and then checks value ranges. Every failure is a ValueError
@@ -244,7 +244,7 @@ def validate(cfg: SimConfig) -> None:
 
 
 def sim_config(overrides: Mapping | None = None) -> SimConfig:
-    """SPEC defaults with `overrides` (a nested mapping, e.g. {"motor": {"J": 0.09}}) merged on top.
+    """Reference §2 defaults + `overrides` (a nested mapping, e.g. {"motor": {"J": 0.09}}) merged on top.
 
     Raises ValueError naming the key for an unknown key, a wrong type or an out-of-range value.
     """

@@ -2,7 +2,7 @@
 
 Two forms of the same machine, both in the frame rotating at omega_s (rad/s), j = rotation by +90 deg:
 
-* linear magnetics (default), state (i_d, i_q, psi_rd, psi_rq, W), SPEC section 2:
+* linear magnetics (default), state (i_d, i_q, psi_rd, psi_rq, W), docs/reference.md §2:
       dpsi_r/dt      = -psi_r/tau_r + (Lm/tau_r) i - j (omega_s - np W) psi_r
       sigma Ls di/dt = u - Rs i - j omega_s sigma Ls i - (Lm/Lr)(dpsi_r/dt + j omega_s psi_r)
 * main-flux saturation (MotorParams.saturation), state (psi_sd, psi_sq, psi_rd, psi_rq, W):

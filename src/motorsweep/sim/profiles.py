@@ -1,7 +1,7 @@
 """Seeded reference profiles: piecewise-linear speed and load references as knot lists.
 
 One experiment draws, from `numpy.random.default_rng(seed)`, an independent speed profile and load profile
-(SPEC section 2): 5 to 15 set-points, speed uniform in +-70 Hz electrical (x 2 pi, rad/s), load uniform in
+(reference §2): 5 to 15 set-points, speed uniform in +-70 Hz electrical (x 2 pi, rad/s), load uniform in
 +-120 % of T_nom (N*m), each held U(1, 5) s, ramps between set-points log-uniform in [0.25 ms, 1 s]
 (skewed towards short ones), linear interpolation. Both start from 0 at t = 0 (motor at rest, no load)
 and the cycle of set-points repeats until the experiment's duration.

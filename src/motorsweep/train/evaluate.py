@@ -1,4 +1,4 @@
-"""Score a trained model on whole experiments, in physical units (SPEC sections 4 and 7).
+"""Score a trained model on whole experiments, in physical units (docs/reference.md §4 and §7).
 
 Every model is scored on the same time steps: each experiment loses `margin` steps at both ends (half
 the largest window of the sweep) and keeps every `step`-th step in between. Middle-value models
