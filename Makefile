@@ -19,14 +19,19 @@ SWEEPS := benchmarks encdec loss finetune
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
 
+# pip shows its own progress (no --quiet); each stage prints its elapsed time.
 $(VENV)/.installed: pyproject.toml
-	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet $(TORCH_SPEC)
-	$(PY) -m pip install --quiet -e ".[$(EXTRAS)]"
-	touch $@
+	@set -e; t0=$$(date +%s); \
+	stage() { echo "== install [$$(( $$(date +%s) - t0 )) s] $$1"; }; \
+	stage "1/4 virtual environment $(VENV) ($(PYTHON))"; $(PYTHON) -m venv $(VENV); \
+	stage "2/4 pip itself"; $(PY) -m pip install --progress-bar on --upgrade pip; \
+	stage "3/4 $(TORCH_SPEC) (the largest download)"; $(PY) -m pip install --progress-bar on $(TORCH_SPEC); \
+	stage "4/4 motorsweep and its extras [$(EXTRAS)]"; $(PY) -m pip install --progress-bar on -e ".[$(EXTRAS)]"; \
+	touch $@; stage "done"
+	@echo "To use motorsweep's commands in this shell:  . $(VENV)/bin/activate"
 
 install: $(VENV)/.installed ## create .venv and install torch (CPU) + motorsweep with its extras
+	@test -n "$$VIRTUAL_ENV" || echo "Then, in each new shell:  . $(VENV)/bin/activate   (README commands use python -m ...)"
 
 demo: install ## the main job at the small scale: tiny dataset, a sweep of all 14 variants, tables and figures
 	$(PY) -m motorsweep.data generate dataset=tiny

@@ -1,0 +1,81 @@
+"""The README as a new user reads it: its Quick start runs as written in a fresh shell, and no
+user-facing text cites internal documents or issue numbers."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+
+import pytest
+
+from conftest import REPO
+
+INTERNAL = re.compile(r"\bSPEC\b|\b[Ii]ssue #?\d+\b")
+USER_FACING = ["README.md", "Makefile", "docs", "src", "conf", "sweeps"]
+
+
+def section_commands(readme: str, title: str) -> list[str]:
+    """The command lines of the ```bash blocks of section `## title` (comments and blank lines dropped)."""
+    body = readme.split(f"\n## {title}\n", 1)[1].split("\n## ", 1)[0]
+    lines = []
+    for block in re.findall(r"```bash\n(.*?)```", body, re.S):
+        lines += [ln.split("  #")[0].strip() for ln in block.splitlines() if ln.strip() and ln[0] != "#"]
+    return lines
+
+
+def test_the_install_section_activates_the_environment_and_make_says_so():
+    readme = (REPO / "README.md").read_text()
+    install = section_commands(readme, "Install, then two commands")
+    assert install[:2] == ["make install", ". .venv/bin/activate"]
+    dry = subprocess.run(["make", "-n", "install", "VENV=/nonexistent/venv"], cwd=REPO, capture_output=True,
+                         text=True, check=True).stdout
+    assert ". /nonexistent/venv/bin/activate" in dry and "--quiet" not in dry and "== install [" in dry
+
+
+@pytest.mark.slow  # about 2 minutes on 2 busy cores (one DiagBiRNN-Skip smoke run, a report)
+def test_quick_start_runs_as_written_in_a_fresh_shell(home, tmp_path):
+    commands = section_commands((REPO / "README.md").read_text(), "Quick start")
+    assert commands and all(c.startswith("python -m motorsweep") for c in commands)
+    clone = tmp_path / "clone"
+    for name in ("src", "conf", "sweeps"):
+        shutil.copytree(REPO / name, clone / name, symlinks=True)
+    for name in ("README.md", "pyproject.toml", "Makefile"):
+        shutil.copy(REPO / name, clone / name)
+    (clone / ".venv").symlink_to((REPO / ".venv").resolve())  # reuse the installed environment
+    work = tmp_path / "home"
+    shutil.copytree(home / "data", work / "data")  # the tiny dataset, already made: the step is then instant
+    script = f"set -e\ncd {clone}\n. .venv/bin/activate\n" + "\n".join(commands) + "\n"
+    # A fresh login shell: only what a new terminal has, plus the clone's sources (the shared .venv's
+    # editable install points at another checkout) and an output root in the test's folder.
+    env = {"HOME": str(tmp_path), "PATH": "/usr/local/bin:/usr/bin:/bin", "MOTORSWEEP_HOME": str(work),
+           "PYTHONPATH": str(clone / "src"), "LANG": os.environ.get("LANG", "C.UTF-8")}
+    t0 = time.perf_counter()
+    proc = subprocess.run(["bash", "-lc", script], env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, f"{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    assert (work / "mlflow.db").is_file() and (work / "reports" / "index.html").is_file()
+    assert "read 1 runs" in proc.stdout
+    print(f"quick start: {time.perf_counter() - t0:.1f} s")
+
+
+def test_no_user_facing_text_cites_internal_documents_or_issue_numbers(tmp_path):
+    hits = []
+    for top in USER_FACING:
+        path = REPO / top
+        for file in [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file()):
+            if "__pycache__" in file.parts or file.suffix in (".pyc", ".png", ".pdf"):
+                continue
+            for n, line in enumerate(file.read_text(errors="replace").splitlines(), 1):
+                if INTERNAL.search(line):
+                    hits.append(f"{file.relative_to(REPO)}:{n}: {line.strip()}")
+    # and what the report writes, on an empty store (every "missing" note shows)
+    out = tmp_path / "report"
+    subprocess.run([sys.executable, "-m", "motorsweep.report", "--tracking-uri",
+                    f"sqlite:///{tmp_path / 'mlflow.db'}", "--out", str(out)], cwd=REPO, check=True,
+                   capture_output=True, env=dict(os.environ, MOTORSWEEP_HOME=str(tmp_path)))
+    for file in sorted(out.glob("*.md")) + sorted(out.glob("*.html")):
+        hits += [f"{file.name}: {ln.strip()}" for ln in file.read_text().splitlines() if INTERNAL.search(ln)]
+    assert not hits, "\n".join(hits)
