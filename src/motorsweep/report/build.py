@@ -69,6 +69,14 @@ def _index(selection: Selection, report: Report, out_dir: Path) -> Path:
             for s in rows
         ]
         lines.append("")
+    lines += ["## Figure 1: the data", ""]
+    fig1 = figure1_files(selection, out_dir)
+    for png in fig1:
+        ds_name, exp = png.stem.rsplit("_", 1)
+        lines += [f"![Figure 1, {png.stem}]({png.relative_to(out_dir).as_posix()})", "",
+                  f"Dataset {ds_name}, experiment {exp}: the first seconds of every channel, normalised.", ""]
+    if not fig1:
+        lines += [f"Not drawn: {_figure1_hint(selection)} draws it.", ""]
     lines += ["## Tables", ""]
     for table in report.tables.values():
         lines.append(tabs.to_markdown(table, "###"))
@@ -101,10 +109,26 @@ def _index(selection: Selection, report: Report, out_dir: Path) -> Path:
 
 
 _STYLE = (
-    "body{font-family:sans-serif;max-width:75em;margin:2em auto}table{border-collapse:collapse}"
-    "td,th{padding:.2em .6em;border-bottom:1px solid #ccc;text-align:right}td:first-child{text-align:left}"
-    "img{max-width:100%}.notes{font-size:90%}"
+    "body{font-family:sans-serif;max-width:75em;margin:2em auto;padding:0 1em}table{border-collapse:collapse}"
+    "td,th{padding:.2em .6em;border-bottom:1px solid #ccc;text-align:left;vertical-align:top}"
+    "td.n{text-align:right;font-variant-numeric:tabular-nums}"
+    "img{max-width:100%}.notes{font-size:90%}code{font-size:90%}"
 )
+
+
+def figure1_files(selection: Selection, out_dir: Path) -> list[Path]:
+    """The paper's Figure 1 of each dataset the runs used, as `python -m motorsweep.data plot` wrote it
+    under `<out_dir>/figures/<dataset folder>_<experiment>.png` (none when it was not drawn)."""
+    names = sorted({r.dataset for r in selection.records if r.dataset})
+    found: list[Path] = []
+    for name in names:
+        found += sorted((out_dir / "figures").glob(f"{name}-*_*.png"))
+    return found
+
+
+def _figure1_hint(selection: Selection) -> str:
+    names = sorted({r.dataset for r in selection.records if r.dataset}) or ["tiny"]
+    return " ".join(f"`python -m motorsweep.data plot dataset={n}`" for n in names)
 
 
 def _index_html(selection: Selection, report: Report, out_dir: Path) -> Path:
@@ -126,12 +150,23 @@ def _index_html(selection: Selection, report: Report, out_dir: Path) -> Path:
         parts.append(
             "<tr>"
             + "".join(
-                f"<td>{esc(str(s[k]) or '—')}</td>"
+                f"<td{' class=n' if k in ('runs', 'finished', 'failed', 'running') else ''}>"
+                f"{esc(str(s[k]) or '—')}</td>"
                 for k in ("sweep", "parent_run_id", "status", "runs", "finished", "failed", "running")
             )
             + "</tr>"
         )
-    parts.append("</table><h2>Tables</h2>")
+    parts.append("</table><h2>Figure 1: the data</h2>")
+    fig1 = figure1_files(selection, out_dir)
+    for png in fig1:
+        rel = png.relative_to(out_dir).as_posix()
+        ds_name, exp = png.stem.rsplit("_", 1)
+        parts += [f"<img src='{esc(rel)}' alt='Figure 1, {esc(png.stem)}'>",
+                  f"<p>Dataset {esc(ds_name)}, experiment {esc(exp)}: the first seconds of every channel, "
+                  f"normalised.</p>"]
+    if not fig1:
+        parts.append(f"<p>Not drawn: {esc(_figure1_hint(selection).replace('`', ''))} draws it.</p>")
+    parts.append("<h2>Tables</h2>")
     for table in report.tables.values():
         where = "from the model code" if table.key == "table1" else _where(selection, table.run_ids())
         links = " · ".join(f"<a href='{table.key}.{e}'>{table.key}.{e}</a>" for e in ("md", "tex", "csv"))

@@ -109,7 +109,8 @@ def _parent_entry(row: dict[str, Any]) -> dict[str, Any]:
     tags = row["tags"]
     return {
         "run_id": row["run_id"],
-        "sweep": tags.get(TAG + "sweep", "") or row.get("run_name") or "",
+        "sweep": tags.get(TAG + "sweep", ""),
+        "run_name": row.get("run_name") or "",
         "status": row["status"],
         "start_time": row.get("start_time") or 0,
     }
@@ -174,6 +175,14 @@ def load_runs(
                 tracking_uri=uri,
             ):
                 rows.setdefault(row["run_id"], row)
+        # the parents of the runs read, which a --sweep or --filter query leaves out (the index shows their
+        # status); one tag query over the few parent runs, answered by SQL on a SQLite store
+        wanted = {r.get("parent_run_id") for r in rows.values()} - set(rows) - {None, ""}
+        if wanted:
+            for row in tracking.runs_frame(experiment, filter_string=f"tags.`{TAG}kind` = 'parent'",
+                                           include_parents=True, tracking_uri=uri):
+                if row["run_id"] in wanted:
+                    rows.setdefault(row["run_id"], row)
     except Exception as exc:  # an unknown experiment: MLflow's wording varies ("Invalid experiment ID", ...)
         if "experiment" not in str(exc).lower():
             raise
@@ -198,7 +207,9 @@ def sources(selection: Selection, records: list[RunRecord] | None = None) -> lis
         runs = by_parent.get(pid, [])
         states = Counter(r.status for r in runs)
         parent = known.get(pid, {})
-        sweep = parent.get("sweep") or ", ".join(sorted({r.sweep for r in runs if r.sweep})) or "(no sweep)"
+        # the children's sweep file name first: a parent's own tag may be its folder's timestamp
+        sweep = (", ".join(sorted({r.sweep for r in runs if r.sweep})) or parent.get("sweep")
+                 or parent.get("run_name") or "(no sweep)")
         out.append(
             {
                 "sweep": sweep,

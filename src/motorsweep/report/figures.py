@@ -73,10 +73,12 @@ def _first_seed(runs: list[RunRecord]) -> list[RunRecord]:
 
 
 def sc_smape(
-    key: str, title: str, used: dict[tuple[str, str], list[RunRecord]], out_dir: Path, tmp: Path, hint: str
+    key: str, title: str, used: dict[tuple[str, str], list[RunRecord]], out_dir: Path, tmp: Path, hint: str,
+    subject: str = "",
 ) -> FigureResult:
     """SC-SMAPE 2-D histograms, one column per target, one row per group (e.g. MSE vs TV-weighted MSE),
-    from the lowest-seed run of each (group, target) that has `eval/sc_smape_test.npz`."""
+    from the lowest-seed run of each (group, target) that has `eval/sc_smape_test.npz`. When only some
+    groups have runs, the title names those ("SC-SMAPE: TV-weighted MSE loss only (DiagBiRNN-Skip)")."""
     res = FigureResult(
         key,
         title,
@@ -99,6 +101,11 @@ def sc_smape(
     if not pairs:
         res.missing = f"no runs with SC-SMAPE pairs; {hint}."
         return res
+    groups = list(dict.fromkeys(g for g, _ in used))
+    ran = [g for g in groups if any(g == p[0] for ps in pairs.values() for p in ps)]
+    if ran != groups:  # say which side ran: "MSE vs TV" only when both did
+        res.title = f"{title.split(':')[0]}: {', '.join(ran)} only ({subject})" if subject else res.title
+        res.notes.append(f"not drawn: {', '.join(g for g in groups if g not in ran)} (no runs); {hint}.")
     ordered = {t: pairs[t] for t in TARGETS if t in pairs}
     res.files = _save(draw_sc_smape(ordered), out_dir, key)
     return res
@@ -150,8 +157,19 @@ def prediction(
     return res
 
 
+# One (colour, marker) pair per model, fixed by the registry's order: 14 distinct pairs, and a model keeps
+# its look across reports. Colours: matplotlib's tab20 without its light shades taken twice; markers differ
+# within each family so a one-point model is still told apart.
+_COLOURS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
+            "#bcbd22", "#17becf", "#393b79", "#637939", "#8c6d31", "#843c39"]
+_MARKERS = ["o", "s", "^", "v", "D", "P", "X", "*", "<", ">", "h", "p", "d", "8"]
+STYLES: dict[str, tuple[str, str]] = {k: (_COLOURS[i], _MARKERS[i]) for i, k in enumerate(MODELS)}
+
+
 def metric_vs_window(table2: Table, out_dir: Path) -> FigureResult:
-    """Each model's test SMAPE and R² (mean over targets and seeds) against the window, one line per model."""
+    """Each model's test SMAPE and R² (mean over targets and seeds) against the window: one line per model
+    (its own colour and marker, legend beside the axes), or, when every model ran at one window only (a
+    demo sweep), a bar per model."""
     res = FigureResult(
         "fig_metric_window",
         "Test metrics against window size",
@@ -162,28 +180,46 @@ def metric_vs_window(table2: Table, out_dir: Path) -> FigureResult:
     if not curves:
         res.missing = "no complete Table 2 cell; run the `benchmarks` sweep."
         return res
-    fig = Figure(figsize=(11, 4.2), layout="constrained")
+    keys = [k for k in MODELS if k in curves]
+    for key in keys:
+        res.run_ids += [rid for w in sorted(curves[key]) for rid in curves[key][w]["runs"]]
+    ticks = sorted({w for c in curves.values() for w in c})
+    names = ("test SMAPE [%]", "test R²")
+    if len(ticks) == 1:
+        res.title = f"Test metrics per model at W = {ticks[0]}"
+        res.caption = (f"Test SMAPE and R², averaged over i_d, i_q, torque and seeds; every model ran at "
+                       f"W = {ticks[0]} only, so one bar per model.")
+        fig = Figure(figsize=(11, 4.6), layout="constrained")
+        FigureCanvasAgg(fig)
+        axes = fig.subplots(1, 2)
+        w = ticks[0]
+        for ax, metric, name in zip(axes, ("smape", "r2"), names, strict=True):
+            values = [curves[k][w][metric] for k in keys]
+            ax.bar(range(len(keys)), values, color=[STYLES[k][0] for k in keys])
+            ax.set_xticks(range(len(keys)), [label(k) for k in keys], rotation=60, ha="right", fontsize=8)
+            ax.set_ylabel(name)
+            ax.grid(alpha=0.3, axis="y")
+        res.files = _save(fig, out_dir, res.key)
+        return res
+    fig = Figure(figsize=(12.5, 4.4), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, 2)
-    ticks = sorted({w for c in curves.values() for w in c})
-    for key in MODELS:
-        if key not in curves:
-            continue
+    for key in keys:
         windows = sorted(curves[key])
-        res.run_ids += [rid for w in windows for rid in curves[key][w]["runs"]]
+        colour, marker = STYLES[key]
         style = "-" if MODELS[key].family != "encdec" else ":"
         for ax, metric in zip(axes, ("smape", "r2"), strict=True):
-            ax.plot(
-                windows, [curves[key][w][metric] for w in windows], style, marker="o", ms=3, label=label(key)
-            )
-    for ax, name in zip(axes, ("test SMAPE [%]", "test R²"), strict=True):
+            ax.plot(windows, [curves[key][w][metric] for w in windows], style, color=colour, marker=marker,
+                    ms=5, label=label(key))
+    for ax, name in zip(axes, names, strict=True):
         ax.set_xscale("log")
         ax.set_xticks(ticks, [str(w) for w in ticks])  # the windows that ran, not powers of ten
         ax.minorticks_off()
         ax.set_xlabel("window W [samples]")
         ax.set_ylabel(name)
         ax.grid(alpha=0.3, which="both")
-    axes[1].legend(fontsize=7, ncol=2, loc="best")
+    # outside the axes: inside, it covered the best (lowest-SMAPE, highest-R²) points
+    fig.legend(*axes[1].get_legend_handles_labels(), loc="outside right center", fontsize=8, frameon=False)
     res.files = _save(fig, out_dir, res.key)
     return res
 
@@ -203,6 +239,7 @@ def all_figures(
                 out_dir,
                 tmp,
                 "run the `loss` sweep",
+                "DiagBiRNN-Skip",
             ),
             sc_smape(
                 "fig_sc_smape_finetune",
@@ -211,6 +248,7 @@ def all_figures(
                 out_dir,
                 tmp,
                 FINETUNE_HINT,
+                "sensor test split",
             ),
             prediction(tables["table2"], out_dir, tmp, roots=artifact_uris),
             metric_vs_window(tables["table2"], out_dir),

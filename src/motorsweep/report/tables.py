@@ -21,6 +21,7 @@ from __future__ import annotations
 import csv
 import html
 import math
+import re
 from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -164,6 +165,14 @@ def to_markdown(table: Table, heading: str = "###") -> str:
     return "\n".join(lines) + "\n"
 
 
+_NUMBER = re.compile(r"^[-−+]?(\d[\d,]*\.?\d*(e[-+]?\d+)?)( ± .*)?$|^—$|^-$")
+
+
+def _align(text: str) -> str:
+    """` class='n'` for a number cell (right-aligned, digits line up); text stays left-aligned."""
+    return " class='n'" if _NUMBER.match(text.strip()) else ""
+
+
 def to_html(table: Table) -> str:
     """The table as an HTML fragment: heading, caption, <table> (group header row when grouped), notes."""
     esc = html.escape
@@ -174,7 +183,7 @@ def to_html(table: Table) -> str:
         )
     parts.append("<tr>" + "".join(f"<th>{esc(c)}</th>" for c in table.columns) + "</tr>")
     for texts in table.display_rows():
-        parts.append("<tr>" + "".join(f"<td>{esc(t)}</td>" for t in texts) + "</tr>")
+        parts.append("<tr>" + "".join(f"<td{_align(t)}>{esc(t)}</td>" for t in texts) + "</tr>")
     parts.append("</table>")
     if table.notes:
         parts.append("<ol class='notes'>" + "".join(f"<li>{esc(n)}</li>" for n in table.notes) + "</ol>")
