@@ -21,10 +21,12 @@ def compose_run(overrides: list[str]) -> dict:
         return config.resolved(compose("config", overrides=overrides))
 
 
-def test_a_finished_run_reads_back_with_mlflow_alone(home, store):
+def test_a_finished_run_reads_back_with_mlflow_alone_and_registers_as_best(home, store, tmp_path):
+    from motorsweep.report import build_report, load_runs
+    from motorsweep.report.__main__ import register_table2
     from motorsweep.train.job import load_run_model, run_job
 
-    cfg = compose_run(["model=cnn_shallow", "window=60", f"mlflow.tracking_uri={store}", *FAST])
+    cfg = compose_run(["model=cnn_shallow", "window=60", "target=all", f"mlflow.tracking_uri={store}", *FAST])
     out = run_job(cfg)
     assert out["status"] == "finished"
     client = MlflowClient(store)
@@ -52,6 +54,15 @@ def test_a_finished_run_reads_back_with_mlflow_alone(home, store):
     assert run.data.tags.get("mlflow.source.git.commit") == tracking.git_commit()
     assert set(run.data.params) == set(tracking.KEY_PARAMS) and run.data.params["window"] == "60"
     assert 0 < run.data.metrics["cost/log_model_s"] < 10
+
+    # the optional registry step: Table 2's best run of the row, by name and alias
+    table2 = build_report(load_runs(store), tmp_path / "report").tables["table2"]
+    registered = register_table2(table2, store, log=lambda _: None)
+    assert registered == [("motorsweep-cnn_shallow-all", "1", out["run_id"])]
+    assert register_table2(table2, store, log=lambda _: None)[0][1] == "1"  # again: no new version
+    best = mlflow.pytorch.load_model("models:/motorsweep-cnn_shallow-all@best")
+    with torch.no_grad():
+        assert torch.equal(best.eval()(x), ours.eval()(x))
 
 
 def test_load_run_model_still_reads_runs_with_only_the_state_dict(home, store, tmp_path):

@@ -5,6 +5,11 @@ Examples:
   python -m motorsweep.report --sweep benchmarks --sweep encdec   # runs tagged with these sweeps
   python -m motorsweep.report --parent 1a2b3c... --out /tmp/rep   # one sweep's children
   python -m motorsweep.report --filter "tags.\\`motorsweep.dataset\\` = 'cpu'"
+  python -m motorsweep.report --register                          # also: Table 2's best runs -> registry
+
+--register: for every Table 2 row, the seed with the lowest validation SMAPE at the row's window is
+registered in the MLflow model registry as `motorsweep-<model>-<target>` (one per target; `-all` for a
+multi-output run) with alias `best`: mlflow.pytorch.load_model("models:/motorsweep-<model>-i_q@best").
 """
 
 from __future__ import annotations
@@ -41,7 +46,35 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--dataset", default=None, help="dataset of Tables 2 and 3 (default: the one with most finished runs)"
     )
+    p.add_argument("--register", action="store_true",
+                   help="register the best run of each Table 2 row (per target) with alias @best")
     return p.parse_args(argv)
+
+
+def register_table2(table2, tracking_uri: str, log=print) -> list[tuple[str, str, str]]:
+    """Register Table 2's best runs in the store at `tracking_uri` (see --register); returns
+    [(name, version, run_id)]. A run without an MLflow model (older runs) is reported and skipped."""
+    from motorsweep import tracking
+    from motorsweep.models import label
+
+    tracking.configure(tracking_uri)
+    done = []
+    for key, best in table2.extra.get("best", {}).items():
+        seed = min(best["seeds"], key=lambda s: s["criterion"])
+        by_target = seed["by_target"]
+        runs = {"all": by_target[next(iter(by_target))]} if best["protocol"] == "multi" else by_target
+        for target, run_id in runs.items():
+            name = f"motorsweep-{key}-{target}"
+            desc = (f"{label(key)} for {target}: Table 2's best window W = {best['window']}, seed "
+                    f"{seed['seed']} (lowest validation SMAPE)")
+            try:
+                version = tracking.register_best(run_id, name, "best", desc)
+            except ValueError as exc:
+                log(f"not registered: {name}: {exc}")
+                continue
+            log(f"registered {name} version {version} @best (run {run_id})")
+            done.append((name, version, run_id))
+    return done
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     for fig in report.figures:
         if fig.missing:
             print(f"not drawn: {fig.key}: {fig.missing}")
+    if args.register:
+        register_table2(report.tables["table2"], selection.tracking_uri)
     print(
         f"report in {time.perf_counter() - t0:.1f} s (read {t_read:.1f} s, tables "
         f"{report.seconds['tables']:.1f} s, figures {report.seconds['figures']:.1f} s)"

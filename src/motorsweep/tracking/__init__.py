@@ -3,7 +3,8 @@
   store   configure(tracking_uri) -> uri, ensure_experiment(name) -> id, tag names, SQLite retries
   runs    RunLogger (one job's run), flatten_config, git_commit, previous_runs (resume), runs_frame,
           metric_history, download, load_model, key_params,
-          log_dataset_input (the Dataset column), log_torch_model (the Models column)
+          log_dataset_input (the Dataset column), log_torch_model (the Models column),
+          register_best (the model registry, alias @best)
   sweep   SweepCallback (Hydra: one parent run per multirun), parent_run_id(sweep_dir)
 
 Typical job:
@@ -38,6 +39,7 @@ from motorsweep.tracking.runs import (  # noqa: E402
     mark_stale,
     metric_history,
     previous_runs,
+    register_best,
     runs_frame,
 )
 from motorsweep.tracking.store import (  # noqa: E402
@@ -62,5 +64,5 @@ __all__ = [
     "configure", "default_tags", "download", "ensure_experiment", "failure_summary", "flatten_config",
     "git_commit", "is_stale", "key_params", "load_model", "log_dataset_input",
     "log_torch_model", "mark_stale", "metric_history", "parent_run_id",
-    "previous_runs", "retry_locked", "runs_frame",
+    "previous_runs", "register_best", "retry_locked", "runs_frame",
 ]

@@ -334,6 +334,31 @@ def log_torch_model(run: RunLogger, model: Any, spec: Mapping[str, Any], example
     return uri
 
 
+def register_best(run_id: str, name: str, alias: str = "best", description: str = "") -> str:
+    """Register the MLflow model `model` of run `run_id` as a version of registered model `name` and
+    point `alias` at it; returns the version. A version of `name` from that run already there is reused
+    (rerunning registers nothing new). Load it with `mlflow.pytorch.load_model(f"models:/{name}@{alias}")`.
+    Raises ValueError when the run has no MLflow model (runs logged before motorsweep logged them)."""
+    client = MlflowClient()
+    try:
+        client.get_registered_model(name)
+    except Exception:  # RESOURCE_DOES_NOT_EXIST
+        retry_locked(client.create_registered_model, name, description=description or None)
+    existing = [v for v in client.search_model_versions(f"name = '{name}'") if v.run_id == run_id]
+    if existing:
+        version = existing[0].version
+    else:
+        outputs = client.get_run(run_id).outputs
+        model_ids = [o.model_id for o in (outputs.model_outputs if outputs else [])]
+        if not model_ids:
+            raise ValueError(f"run {run_id} has no MLflow model (an older run: only model/state_dict.pt)")
+        mv = retry_locked(client.create_model_version, name, f"models:/{model_ids[0]}", run_id=run_id,
+                          description=description or None)
+        version = mv.version
+    retry_locked(client.set_registered_model_alias, name, alias, version)
+    return str(version)
+
+
 # -- resume
 
 
