@@ -38,6 +38,8 @@ CASES = [
     (["trainer.epoch=3"], ["unknown key trainer.epoch", "did you mean trainer.epochs", "+trainer.epoch"]),
     (["+trainer.epoch=3"], ["unknown key trainer.epoch", "did you mean trainer.epochs"]),
     (["+verify=true"], ["unknown key verify", "top-level keys are"]),
+    (["model=rnn_shallow", "+model.hiden_size=3"], ["unknown key model.hiden_size", "model.hidden_size?"]),
+    (["loss.flor=0.1"], ["unknown key loss.flor", "did you mean loss.floor"]),
     (["trainer.batch_size=0"], ["trainer.batch_size=0", "must be an integer > 0"]),
     (["trainer.lr=-1"], ["trainer.lr=-1.0", "must be a number > 0"]),
     (["trainer.epochs=0"], ["trainer.epochs=0", "> 0"]),
@@ -127,3 +129,21 @@ def test_window_rule_without_torch_matches_the_models():
         cfg.update(kernels=[5, 3], strides=[2, 1], channels=[8, 8]) if "kernels" in cfg else None
         if "kernels" in cfg:
             assert conv_min_window(cfg) == min_window(cfg), key
+
+
+def test_model_and_loss_yaml_files_list_every_key_of_their_dataclass():
+    # what makes a `+model.KEY` / `+loss.KEY` not in the YAML a misspelling (rejected before torch loads)
+    import dataclasses
+
+    from omegaconf import OmegaConf
+
+    from motorsweep import paths
+    from motorsweep.losses import loss_config
+    from motorsweep.models import MODELS, model_config
+
+    for key in MODELS:
+        yaml = OmegaConf.to_container(OmegaConf.load(paths.CONF_DIR / "model" / f"{key}.yaml"))
+        assert set(yaml) == {f.name for f in dataclasses.fields(model_config(yaml))}, key
+    for file in (paths.CONF_DIR / "loss").glob("*.yaml"):
+        yaml = OmegaConf.to_container(OmegaConf.load(file))
+        assert set(yaml) == {f.name for f in dataclasses.fields(loss_config(yaml))}, file.name

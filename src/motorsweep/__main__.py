@@ -75,7 +75,8 @@ def job_overrides(argv: list[str]) -> tuple[list[list[str]], bool]:
     multirun = any(a in ("-m", "--multirun") for a in argv)
     args = [a for a in argv if not a.startswith("-")]
     parser = OverridesParser.create()
-    base = [o.input_line for o in parser.parse_overrides(args) if not o.is_sweep_override()]
+    base = [o.input_line for o in parser.parse_overrides(args)
+            if not o.is_sweep_override() and _is_group_override(o.input_line)]
     with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
         head = compose("config", overrides=base, return_hydra_config=True)
     multirun = multirun or str(head.hydra.mode) == "RunMode.MULTIRUN"
@@ -86,11 +87,75 @@ def job_overrides(argv: list[str]) -> tuple[list[list[str]], bool]:
     return BasicSweeper.split_arguments(overrides, None)[0], True
 
 
+def _is_group_override(line: str) -> bool:
+    """A config-group choice (model=..., +sweep=..., hydra/launcher=...) or a hydra.* setting: part of
+    what a job's configuration is composed from; anything else is a value set on the composed config."""
+    key = line.split("=", 1)[0].lstrip("+~")
+    return key.startswith("hydra") or ("." not in key and (paths.CONF_DIR / key.split("/")[0]).is_dir())
+
+
+# Groups whose YAML files list every key their dataclass has (a test checks it): a key added to them
+# with `+` is a misspelling. dataset is open (its sim: node takes simulator keys with `+`).
+CLOSED_GROUPS = ("model", "loss")
+_ABSENT = object()
+
+
+def _typed_values(cfg, lines: list[str], parser) -> dict[str, object]:
+    """Apply value overrides (`key=v`, `+key=v`, `++key=v`) to composed config `cfg` as Hydra would
+    (type checks and unknown keys included) and return {dotted key: the value as set, plain}."""
+    from omegaconf import OmegaConf, open_dict
+    from omegaconf.errors import ConfigAttributeError, ConfigKeyError
+
+    out: dict[str, object] = {}
+    for line in lines:
+        ov = parser.parse_override(line)
+        key, value = ov.key_or_group, ov.value()
+        parent = key.rpartition(".")[0]
+        if (ov.is_add() and key.split(".")[0] in CLOSED_GROUPS
+                and OmegaConf.select(cfg, key, default=_ABSENT) is _ABSENT):
+            node = OmegaConf.select(cfg, parent)
+            known = [str(k) for k in node.keys()]
+            raise config.ConfigError(config.unknown_key_message(key, line.split("=", 1)[1], known))
+        try:
+            if ov.is_add() or ov.is_force_add():
+                with open_dict(cfg):
+                    OmegaConf.update(cfg, key, value, merge=False, force_add=True)
+            else:
+                OmegaConf.update(cfg, key, value, merge=False)
+        except (ConfigAttributeError, ConfigKeyError):
+            node = OmegaConf.select(cfg, parent) if parent else cfg
+            known = [str(k) for k in node.keys()] if hasattr(node, "keys") else []
+            raise config.ConfigError(config.unknown_key_message(key, line.split("=", 1)[1], known)) from None
+        except ValueError as exc:  # OmegaConf's ValidationError: a value of the wrong type
+            raise config.ConfigError(f"{line}: {str(exc).splitlines()[0]}") from None
+        node = OmegaConf.select(cfg, key)
+        out[key] = OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
+    return out
+
+
+def _with_values(plain: dict, values: dict[str, object]) -> dict:
+    """A copy of the resolved config `plain` with dotted `values` set."""
+    import json
+
+    out = json.loads(json.dumps(plain))
+    for key, value in values.items():
+        node = out
+        *parents, leaf = key.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[leaf] = value
+    return out
+
+
 def preflight(argv: list[str]) -> list[str]:
     """The problems of every job of this command, one line each (empty: all good). Composes each job's
-    configuration with Hydra's compose API and checks it with `config.validate` (no torch, no mlflow:
-    about a second); the store is checked once. The model and loss groups are checked by the job."""
+    configuration (once per distinct set of group choices, then the values set on a copy) and checks it
+    with `config.validate` (no torch, no mlflow: about a second); the store is checked once. The model
+    and loss groups are checked by the job."""
+    import copy
+
     from hydra import compose, initialize_config_dir
+    from hydra.core.override_parser.overrides_parser import OverridesParser
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
@@ -101,13 +166,29 @@ def preflight(argv: list[str]) -> list[str]:
         if _full_error():
             raise
         return [_hydra_message(exc)]
+    parser = OverridesParser.create()
+    composed: dict[tuple[str, ...], object] = {}
     seen: set[str] = set()
     store_checked = False
     with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
         for overrides in jobs:
             label = " ".join(o for o in overrides if "=" in o and not o.startswith(("hydra", "+sweep")))
+            groups = tuple(o for o in overrides if _is_group_override(o))
+            values = [o for o in overrides if not _is_group_override(o)]
             try:
-                cfg = config.resolved(compose("config", overrides=list(overrides)))
+                if any(v.startswith("~") for v in values):  # a deletion: let Hydra compose it all
+                    groups, values = tuple(overrides), []
+                if groups not in composed:  # composed once per set of group choices (a model, ...)
+                    try:
+                        base = compose("config", overrides=list(groups))
+                        composed[groups] = (base, config.resolved(base), copy.deepcopy(base))
+                    except (HydraException, OmegaConfBaseException, ValueError) as exc:
+                        composed[groups] = exc
+                if isinstance(composed[groups], BaseException):
+                    raise composed[groups]
+                _, plain, scratch = composed[groups]
+                # each value is type-checked on the scratch copy, then set on a plain copy
+                cfg = _with_values(plain, _typed_values(scratch, values, parser))
                 config.validate(cfg, store=not store_checked)
                 store_checked = True
             except (HydraException, OmegaConfBaseException, ValueError) as exc:

@@ -259,9 +259,20 @@ def validate(cfg: dict, store: bool = True) -> None:
         check_store(cfg["mlflow"].get("tracking_uri"))
 
 
+_DATASETS_CHECKED: set[str] = set()  # a sweep's jobs share a dataset: check each config once
+
+
 def _check_dataset(dataset_cfg: dict) -> None:
     """The dataset module's own checks of the config (no data is read or made); for recordings, also
     that the folder exists and holds files."""
+    key = json.dumps(dataset_cfg, sort_keys=True, default=str)
+    if key in _DATASETS_CHECKED:
+        return
+    _check_dataset_once(dataset_cfg)
+    _DATASETS_CHECKED.add(key)
+
+
+def _check_dataset_once(dataset_cfg: dict) -> None:
     from motorsweep.data.generate import dataset_config
     from motorsweep.data.store import DatasetError
 
