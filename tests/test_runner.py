@@ -249,10 +249,22 @@ def test_logs_to_a_real_mlflow_server(home, tmp_path):
         runs = child_runs(uri)
         assert len(runs) == 1 and runs[0].info.status == "FINISHED"
         assert "test/i_d/mae" in runs[0].data.metrics
-        assert {a.path for a in MlflowClient(uri).list_artifacts(runs[0].info.run_id, "model")} >= {
-            "model/state_dict.pt",
-            "model/spec.json",
-        }
+        # MLflow resolves the run's logged model (listed under "model/" too) through the process-wide
+        # tracking URI, not the client's: point it at the server first
+        import mlflow
+        import mlflow.pytorch
+
+        previous = mlflow.get_tracking_uri()
+        mlflow.set_tracking_uri(uri)
+        try:
+            assert {a.path for a in MlflowClient(uri).list_artifacts(runs[0].info.run_id, "model")} >= {
+                "model/state_dict.pt",
+                "model/spec.json",
+                "model/MLmodel",
+            }
+            assert mlflow.pytorch.load_model(f"runs:/{runs[0].info.run_id}/model").key == "ffnn_shallow"
+        finally:
+            mlflow.set_tracking_uri(previous)
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=30)
