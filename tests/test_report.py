@@ -335,7 +335,7 @@ def test_table4_dashes_then_sensor_runs(tmp_path):
     out = tmp_path / "rep"
     build_report(load_runs(filled.uri), out)
     text = (out / "table4.md").read_text()
-    assert "run the `finetune` sweep (needs the sensor-domain dataset)" in text
+    assert "run the `finetune` sweep (needs the sensor-domain dataset, dataset=sensor)" in text
     assert all(cells[1:] == ["—"] * 8 for cells in md_rows(out / "table4.md").values())
 
     source = "0" * 32  # the simulation run the weights came from

@@ -30,6 +30,7 @@ import csv
 import html
 import json
 import math
+import re
 from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -50,7 +51,7 @@ BENCHMARKS = [k for k, e in MODELS.items() if e.family != "encdec"]
 ENCDECS = [k for k, e in MODELS.items() if e.family == "encdec"]
 METRICS = ("mae", "smape", "r2")
 METRIC_NAMES = {"mae": "MAE", "smape": "SMAPE (%)", "r2": "R²"}
-FINETUNE_HINT = "run the `finetune` sweep (needs the sensor-domain dataset)"
+FINETUNE_HINT = "run the `finetune` sweep (needs the sensor-domain dataset, dataset=sensor)"
 
 
 # ---- cells ------------------------------------------------------------------------------------------------
@@ -173,6 +174,14 @@ def to_markdown(table: Table, heading: str = "###") -> str:
     return "\n".join(lines) + "\n"
 
 
+_NUMBER = re.compile(r"^[-−+]?(\d[\d,]*\.?\d*(e[-+]?\d+)?)( ± .*)?$|^—$|^-$")
+
+
+def _align(text: str) -> str:
+    """` class='n'` for a number cell (right-aligned, digits line up); text stays left-aligned."""
+    return " class='n'" if _NUMBER.match(text.strip()) else ""
+
+
 def to_html(table: Table) -> str:
     """The table as an HTML fragment: heading, caption, <table> (group header row when grouped), notes."""
     esc = html.escape
@@ -183,7 +192,7 @@ def to_html(table: Table) -> str:
         )
     parts.append("<tr>" + "".join(f"<th>{esc(c)}</th>" for c in table.columns) + "</tr>")
     for texts in table.display_rows():
-        parts.append("<tr>" + "".join(f"<td>{esc(t)}</td>" for t in texts) + "</tr>")
+        parts.append("<tr>" + "".join(f"<td{_align(t)}>{esc(t)}</td>" for t in texts) + "</tr>")
     parts.append("</table>")
     if table.notes:
         parts.append("<ol class='notes'>" + "".join(f"<li>{esc(n)}</li>" for n in table.notes) + "</ol>")

@@ -2,7 +2,9 @@
 
   store   configure(tracking_uri) -> uri, ensure_experiment(name) -> id, tag names, SQLite retries
   runs    RunLogger (one job's run), flatten_config, git_commit, previous_runs (resume), runs_frame,
-          metric_history, download, load_model
+          metric_history, download, load_model, key_params,
+          log_dataset_input (the Dataset column), log_torch_model (the Models column),
+          register_best (the model registry, alias @best)
   sweep   SweepCallback (Hydra: one parent run per multirun, named after the sweep),
           parent_run_id(sweep_dir), current_sweep()
 
@@ -21,6 +23,7 @@ os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 os.environ.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")
 
 from motorsweep.tracking.runs import (  # noqa: E402
+    KEY_PARAMS,
     STALE_AFTER_S,
     STALE_REASON,
     RunLogger,
@@ -30,10 +33,14 @@ from motorsweep.tracking.runs import (  # noqa: E402
     flatten_config,
     git_commit,
     is_stale,
+    key_params,
     load_model,
+    log_dataset_input,
+    log_torch_model,
     mark_stale,
     metric_history,
     previous_runs,
+    register_best,
     runs_frame,
 )
 from motorsweep.tracking.store import (  # noqa: E402
@@ -64,10 +71,12 @@ from motorsweep.tracking.sweep import (  # noqa: E402
 )
 
 __all__ = [
-    "CONFIG_HASH_TAG", "DEVICE_TAG", "FAILURE_TAG", "HEARTBEAT_TAG", "HOST_TAG", "INIT_FROM_TAG", "KIND_TAG",
-    "PARENT_ENV", "PARENT_FILE", "PARENT_TAG", "PID_TAG", "PRECISION_TAG", "SETTINGS_HASH_TAG",
+    "CONFIG_HASH_TAG", "DEVICE_TAG", "FAILURE_TAG", "HEARTBEAT_TAG", "HOST_TAG", "INIT_FROM_TAG",
+    "KEY_PARAMS", "KIND_TAG", "PARENT_ENV", "PARENT_FILE", "PARENT_TAG", "PID_TAG", "PRECISION_TAG",
+    "SETTINGS_HASH_TAG",
     "SETTINGS_TAG", "STALE_AFTER_S", "STALE_REASON", "SWEEP_ENV", "SWEEP_TAG", "RunLogger", "SweepCallback",
     "configure", "current_sweep", "default_tags", "download", "ensure_experiment", "failure_summary",
-    "flatten_config", "git_commit", "is_stale", "load_model", "mark_stale", "metric_history", "parent_run_id",
-    "previous_runs", "retry_locked", "runs_frame",
+    "flatten_config", "git_commit", "is_stale", "key_params", "load_model", "log_dataset_input",
+    "log_torch_model", "mark_stale", "metric_history", "parent_run_id", "previous_runs", "register_best",
+    "retry_locked", "runs_frame",
 ]

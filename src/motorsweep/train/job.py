@@ -322,6 +322,11 @@ def save(job: Job, run, model, normaliser, weights_precision: str, tmp: Path) ->
     (tmp / "spec.json").write_text(json.dumps(spec, indent=1))
     run.log_artifact(tmp / "state_dict.pt", "model")
     run.log_artifact(tmp / "spec.json", "model")
+    # an MLflow model too (the UI's Models column, mlflow.pytorch.load_model), its input example a
+    # window of the training split as the model sees it
+    ds = job.dataset
+    x0 = ds.load(ds.experiment_ids("train")[0])[: job.cfg["window"], channel_index(list(INPUTS))]
+    tracking.log_torch_model(run, model, spec, normaliser.transform(x0, INPUTS).T[None])
     normaliser.save(tmp / NORMALISER)
     run.log_artifact(tmp / NORMALISER)
 
@@ -409,7 +414,8 @@ def run_prepared(job: Job, sweep_dir: str | None = None, log=print) -> dict:
     n_params = sum(p.numel() for p in model.parameters())
     parent = tracking.parent_run_id(sweep_dir)
     with tracking.RunLogger(job.experiment_id, job.name, run_tags(job, weights_precision), parent) as run:
-        run.log_params(tracking.flatten_config(cfg))
+        run.log_params(tracking.key_params(cfg))
+        tracking.log_dataset_input(run, job.dataset)
         run.log_metrics({"n_params": float(n_params)})
         run.log_dict(cfg, "config.json")
         log(
