@@ -66,7 +66,8 @@ def test_no_user_facing_text_cites_internal_documents_or_issue_numbers(tmp_path)
     for top in USER_FACING:
         path = REPO / top
         for file in [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file()):
-            if "__pycache__" in file.parts or file.suffix in (".pyc", ".png", ".pdf"):
+            generated = "__pycache__" in file.parts or any(p.endswith(".egg-info") for p in file.parts)
+            if generated or file.suffix in (".pyc", ".png", ".pdf"):
                 continue
             for n, line in enumerate(file.read_text(errors="replace").splitlines(), 1):
                 if INTERNAL.search(line):

@@ -209,7 +209,9 @@ def test_nan_loss_fails_that_run_and_the_sweep_goes_on(home, store):
             *FAST,
         ],
         home,
+        check=False,
     )
+    assert proc.returncode == 1, proc.stderr[-3000:]  # the sweep went on, and says it had a failure
     runs = child_runs(store)
     assert sorted(r.info.status for r in runs) == ["FAILED", "FINISHED"]
     failed = next(r for r in runs if r.info.status == "FAILED")
@@ -379,7 +381,8 @@ def test_device_and_precision_are_tags_and_part_of_the_identity(home, store):
     settings = json.loads(tags["motorsweep.settings"])
     assert settings["precision"] == "cpu/fp32" and settings["trainer.lr"] == 3e-3
     assert settings["eval.margin"] == 100 and "model.name" not in settings and "seed" not in settings
-    here = {"init_from": None, "device": "cpu", "precision": "fp32"}
+    here = {"init_from": None, "device": "cpu", "precision": "fp32",
+            "dataset_digest": tags["motorsweep.dataset_digest"]}
     assert config.config_hash(cfg, here) == tags["motorsweep.config_hash"]
     assert (
         config.config_hash(cfg, {**here, "device": "cuda", "precision": "bf16"})

@@ -5,7 +5,8 @@ checked (`motorsweep.config.validate`): a bad value, an unknown key, a window to
 a missing recordings folder, an unusable store. Each problem is one line naming key, value and what is
 allowed; the process exits with code 2 and no traceback (HYDRA_FULL_ERROR=1 shows it). Errors found
 later (a damaged dataset, a store that fails) are one line and exit code 2 too; a run that fails (a
-non-finite loss) exits with code 1. Everything below takes the resolved plain dict (train/job.py).
+non-finite loss) exits with code 1, and so does a sweep in which any job failed (each listed at the
+end). Everything below takes the resolved plain dict (train/job.py).
 """
 
 from __future__ import annotations
@@ -275,6 +276,11 @@ def _hydra_main() -> None:
     import hydra
 
     hydra.main(version_base="1.3", config_path=str(paths.CONF_DIR), config_name="config")(_run)()
+    if "mlflow" in sys.modules:  # a sweep ran (a preflight error exits before anything is imported)
+        from motorsweep.tracking.sweep import last_sweep_failures
+
+        if last_sweep_failures():  # listed on stderr by the sweep's callback
+            sys.exit(1)
 
 
 if __name__ == "__main__":

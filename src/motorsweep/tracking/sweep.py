@@ -52,6 +52,12 @@ PARENT_FILE = "mlflow_parent_run_id"
 ATTEMPTS_TAG = "motorsweep.attempts"
 OVERRIDES_TAG = "motorsweep.overrides"
 MAX_NAME = 250  # a parent named by a long command line keeps its first characters
+_LAST_FAILURES: list[str] = []  # what the last sweep closed in this process listed as failed
+
+
+def last_sweep_failures() -> list[str]:
+    """The failed jobs the last sweep that ended in this process listed (the entry point exits 1 then)."""
+    return list(_LAST_FAILURES)
 
 
 def parent_run_id(sweep_dir: str | Path | None = None) -> str | None:
@@ -220,6 +226,7 @@ class SweepCallback(Callback):
         statuses = {"finished", "failed", "killed", "running", *counts}  # zeros too: a rerun overwrites
         tags = [RunTag(f"motorsweep.children.{s}", str(counts[s])) for s in sorted(statuses)]
         failures = self._failures(children)
+        _LAST_FAILURES[:] = failures
         if failures:
             n, total = len(failures), len(self._jobs)
             counted = f"{n} of {total} jobs" if total else f"{n} job{'s' * (n > 1)}"
