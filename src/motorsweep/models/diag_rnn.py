@@ -7,9 +7,15 @@ Recurrence, per channel and per direction (elementwise, so channels never mix):
 The backward direction runs the same recurrence from the last step to the first; the output is
 cat[forward, backward] on the channel axis (the order `nn.RNN(bidirectional=True)` uses).
 
-Why a custom autograd Function: tanh makes the recurrence inherently sequential (a parallel scan would
-not be exact), so its cost is the number of Python-level ops per time step. Stepping it with autograd
-records about five graph nodes per step and direction. Here instead
+On CPU (`diag_birnn` with a CPU tensor) the whole recurrence runs in the numba kernels of
+`diag_kernels`: one compiled pass forward and one backward, batch rows in parallel, channels as SIMD
+lanes, time sequential (tanh makes it inherently sequential: a parallel scan would not be exact). It
+reads the convolution's (B, C, L) output and writes the (B, 2C, L) result directly, so the transposes
+and the concatenation of a torch formulation disappear too. Measured at batch 256, W = 100 on the
+2-core machine (interleaved in one process): DiagBiRNN-Skip's training step went from 1.1-1.5x to 0.9-1.1x
+of its FLOPs at Skip's FLOP/s (bench/bench_models.py).
+
+Elsewhere (CUDA) `diag_birnn_torch` runs it as torch ops, in a custom autograd Function:
 
 * the input part w * x_t + b of every step is one whole-tensor op per direction, and the whole batch and
   all channels move together, so a time step is two in-place ops per direction (addcmul, tanh) under
@@ -17,16 +23,12 @@ records about five graph nodes per step and direction. Here instead
 * the backward is the reverse-time recurrence of the same shape,
   dz_t = (dh_t + u * dz_{t+1}) * (1 - h_t^2), two in-place ops per step and direction, after which
   dx, dw, du, db are whole-tensor products and sums;
-* the time axis sits second, (B, L, C): moving it there from the convolutions' (B, C, L) is a fast
-  batched 2-D transpose, while a time-major (L, B, C) copy is several times slower on CPU; a step's
-  slice (B, C) is still contiguous along channels;
+* the time axis sits second, (B, L, C), a step's slice (B, C) contiguous along channels;
 * the two directions live in separate (B, L, C) buffers (see `_DiagBiRecurrence`).
 
-Measured on CPU (batch 256, W = 100) and dropped: a time-major (L, 2, B, C) block (its transposes cost
-more than the loop), packing the four encoder levels into one zero-padded loop (the padding and copies
-cost more than the saved per-step overhead), and stacking the time-reversed sequence next to the forward
-one so that one op serves both directions (the flips cost what the halved op count saves). At this size
-the whole-tensor passes, not Python's per-op overhead, dominate, so TorchScript was not pursued.
+Measured on CPU for that torch path and dropped: a time-major (L, 2, B, C) block, packing the four
+encoder levels into one zero-padded loop, and stacking the time-reversed sequence next to the forward
+one so that one op serves both directions.
 
 `diag_birnn_reference` is the plain step-by-step version, the ground truth for tests and the bench.
 """
@@ -35,9 +37,13 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 
+import numba
+import numpy as np
 import torch
 from torch import nn
 from torch.autograd.function import once_differentiable
+
+from . import diag_kernels
 
 
 @contextmanager
@@ -141,11 +147,76 @@ class _DiagBiRecurrence(torch.autograd.Function):
         return dx, dw, du, db
 
 
+def _numba_threads() -> int:
+    """Give numba's pool as many threads as torch's intra-op pool (within the cores numba started)."""
+    n = max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS))
+    if numba.get_num_threads() != n:
+        numba.set_num_threads(n)
+    return n
+
+
+def _both_directions(p: torch.Tensor) -> np.ndarray:
+    """A (C,) shared or (2, C) per-direction parameter as a contiguous (2, C) numpy array."""
+    p = p.detach()
+    return (p.expand(2, -1) if p.dim() == 1 else p).contiguous().numpy()
+
+
+class _DiagBiRecurrenceNumba(torch.autograd.Function):
+    """CPU: the whole recurrence, forward and backward, in the numba kernels of `diag_kernels`.
+
+    x: (B, C, L) float32 or float64; w, u, b: (C,) or (2, C). Returns (B, 2C, L) = cat[fwd, bwd].
+    """
+
+    @staticmethod
+    def forward(ctx, x, w, u, b):
+        x = x.detach().contiguous()
+        out = x.new_empty(x.shape[0], 2 * x.shape[1], x.shape[2])
+        _numba_threads()
+        diag_kernels.forward(
+            x.numpy(), _both_directions(w), _both_directions(u), _both_directions(b), out.numpy()
+        )
+        ctx.save_for_backward(x, out, w, u, b)
+        return out
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad):
+        x, out, w, u, b = ctx.saved_tensors
+        n, c = x.shape[:2]
+        grad = grad.contiguous()
+        dx = torch.empty_like(x)
+        partial = [x.new_empty(n, 2, c) for _ in range(3)]  # dw, du, db per batch row and direction
+        _numba_threads()
+        diag_kernels.backward(
+            x.numpy(),
+            out.numpy(),
+            grad.numpy(),
+            _both_directions(w),
+            _both_directions(u),
+            dx.numpy(),
+            *(p.numpy() for p in partial),
+        )
+        dw, du, db = (
+            _param_grad(tuple(s.sum(0).unbind(0)), p) for s, p in zip(partial, (w, u, b), strict=True)
+        )
+        return dx, dw, du, db
+
+
 def diag_birnn(x: torch.Tensor, w: torch.Tensor, u: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Bidirectional diagonal RNN, fast exact path.
+    """Bidirectional diagonal RNN, fast exact path (numba kernels on CPU, whole-tensor torch ops elsewhere).
 
     x: (B, C, L); w, u, b: (C,) shared by both directions or (2, C) per direction (row 0 forward).
     Returns (B, 2C, L) = cat[forward, backward] on channels.
+    """
+    if x.device.type == "cpu" and x.dtype in (torch.float32, torch.float64):
+        return _DiagBiRecurrenceNumba.apply(x, w, u, b)
+    return diag_birnn_torch(x, w, u, b)
+
+
+def diag_birnn_torch(x: torch.Tensor, w: torch.Tensor, u: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """The same recurrence as torch ops (the CUDA path): one in-place op pair per step and direction.
+
+    Same arguments and result as `diag_birnn`.
     """
     hf, hb = _DiagBiRecurrence.apply(x.transpose(1, 2).contiguous(), w, u, b)
     # one pass back to channel-major, both directions written straight into the output
@@ -175,7 +246,8 @@ class DiagBiRNN(nn.Module):
 
     w, u, b have shape (C,) when `shared` (one set for both directions: the published model's count) or
     (2, C) (row 0 forward, row 1 backward). Initialisation as the authors': w = 1, u ~ N(0, u_std^2),
-    b = 0; h0 = 0. `impl`: "fast" (the custom Function) or "reference" (step by step, for comparison).
+    b = 0; h0 = 0. `impl`: "fast" (`diag_birnn`: numba on CPU, torch ops on CUDA) or "reference" (step by
+    step, for comparison).
     """
 
     IMPLS = ("fast", "reference")

@@ -1,0 +1,130 @@
+"""numba CPU kernels of the bidirectional diagonal recurrence: forward and backward in one pass each.
+
+    h_t = tanh(w * x_t + u * h_{t-1} + b)        (forward direction; the backward one runs t = L-1 .. 0)
+
+Layout: x (B, C, L) exactly as the convolution before it leaves it, output (B, 2C, L) = cat[fwd, bwd]
+written in place, so no transposes or concatenations happen outside. Inside, each batch row is one
+`prange` task: its (C, L) block is transposed into a thread-local (L, C) tile, so that a time step is a
+loop over contiguous channels, which LLVM turns into SIMD code; the time loop itself stays sequential.
+
+float32 uses `tanh32`, a rational approximation that vectorises (libm's tanhf is a scalar call, ~10x
+slower here without Intel's SVML); its largest error is 4e-7 absolute over the whole real line (a few
+float32 ulps; torch.tanh is within one). float64 (gradcheck) uses math.tanh, exact to double precision.
+The backward is the reverse-time recurrence dz_t = (dh_t + u * dz_{t+1}) * (1 - h_t^2) on the saved
+outputs; per-row partial sums of dw, du, db come back as (B, 2, C) and the caller sums them over B.
+fastmath stays off: the same inputs give the same bits on every run and thread count.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba import types
+from numba.extending import overload
+
+_HI = np.float32(7.99881172180175781)  # beyond it the rational form is past its fitted range: tanh ~ +-1
+_TINY = np.float32(0.0004)  # below it tanh(v) == v to float32 precision
+
+
+@numba.njit(cache=True, inline="always")
+def tanh32(v):
+    """float32 tanh as a 13/6 rational function (Eigen's fast float tanh); max abs error 4e-7."""
+    f = np.float32
+    x = min(max(v, -_HI), _HI)
+    x2 = x * x
+    p = x2 * f(-2.76076847742355e-16) + f(2.00018790482477e-13)
+    p = x2 * p + f(-8.60467152213735e-11)
+    p = x2 * p + f(5.12229709037114e-08)
+    p = x2 * p + f(1.48572235717979e-05)
+    p = x2 * p + f(6.37261928875436e-04)
+    p = x2 * p + f(4.89352455891786e-03)
+    p = x * p
+    q = x2 * f(1.19825839466702e-06) + f(1.18534705686654e-04)
+    q = x2 * q + f(2.26843463243900e-03)
+    q = x2 * q + f(4.89352518554385e-03)
+    return v if abs(v) < _TINY else p / q
+
+
+def tanh(v):
+    """tanh32 for float32, math.tanh otherwise (chosen when numba compiles the caller)."""
+    return math.tanh(v)
+
+
+@overload(tanh)
+def _tanh_by_type(v):
+    if v == types.float32:
+        return lambda v: tanh32(v)
+    return lambda v: math.tanh(v)
+
+
+@numba.njit(cache=True, parallel=True)
+def forward(x, w, u, b, out):
+    """x (B, C, L); w, u, b (2, C) per direction; out (B, 2C, L) <- cat[h_fwd, h_bwd]."""
+    n, c_n, length = x.shape
+    for i in numba.prange(n):
+        xt = np.empty((length, c_n), dtype=x.dtype)
+        ht = np.empty((length, c_n), dtype=x.dtype)
+        for d in range(2):
+            for c in range(c_n):
+                for t in range(length):
+                    xt[t, c] = w[d, c] * x[i, c, t] + b[d, c]
+            first, stop, step = (0, length, 1) if d == 0 else (length - 1, -1, -1)
+            for c in range(c_n):
+                ht[first, c] = tanh(xt[first, c])
+            for t in range(first + step, stop, step):
+                for c in range(c_n):
+                    ht[t, c] = tanh(xt[t, c] + u[d, c] * ht[t - step, c])
+            for c in range(c_n):
+                for t in range(length):
+                    out[i, d * c_n + c, t] = ht[t, c]
+
+
+@numba.njit(cache=True, parallel=True)
+def backward(x, h, g, w, u, dx, dw, du, db):
+    """x (B, C, L), h and g = dLoss/dh (B, 2C, L); w, u (2, C).
+
+    Writes dx (B, C, L) and the per-row partial sums dw, du, db (B, 2, C).
+    """
+    n, c_n, length = x.shape
+    one = np.ones(1, dtype=x.dtype)[0]  # a bare 1 would promote float32 arithmetic to float64
+    for i in numba.prange(n):
+        xt = np.empty((length, c_n), dtype=x.dtype)
+        ht = np.empty((length, c_n), dtype=x.dtype)
+        dz = np.empty((length, c_n), dtype=x.dtype)
+        dxt = np.zeros((length, c_n), dtype=x.dtype)
+        for c in range(c_n):
+            for t in range(length):
+                xt[t, c] = x[i, c, t]
+        for d in range(2):
+            o = d * c_n
+            for c in range(c_n):
+                for t in range(length):
+                    ht[t, c] = h[i, o + c, t]
+                    dz[t, c] = g[i, o + c, t]
+            # the reverse of this direction's time order: the forward one ends at L-1
+            last, stop, step = (length - 1, -1, -1) if d == 0 else (0, length, 1)
+            for c in range(c_n):
+                dz[last, c] *= one - ht[last, c] * ht[last, c]
+            for t in range(last + step, stop, step):
+                for c in range(c_n):
+                    dz[t, c] = (dz[t, c] + u[d, c] * dz[t - step, c]) * (one - ht[t, c] * ht[t, c])
+            # h_{t-1} of this direction feeds step t through u: t-1 forward, t+1 backward
+            prev = -1 if d == 0 else 1
+            t0, t1 = (1, length) if d == 0 else (0, length - 1)
+            for c in range(c_n):
+                dw[i, d, c] = 0
+                du[i, d, c] = 0
+                db[i, d, c] = 0
+            for t in range(length):
+                for c in range(c_n):
+                    dxt[t, c] += w[d, c] * dz[t, c]
+                    dw[i, d, c] += dz[t, c] * xt[t, c]
+                    db[i, d, c] += dz[t, c]
+            for t in range(t0, t1):
+                for c in range(c_n):
+                    du[i, d, c] += dz[t, c] * ht[t + prev, c]
+        for c in range(c_n):
+            for t in range(length):
+                dx[i, c, t] = dxt[t, c]
