@@ -55,7 +55,8 @@ def fixed_cost(home: Path, uri: str, reps: int) -> None:
         m = metrics_of(uri, f"ffnn_shallow-w20-i_d-s{rep}")
         what = "fresh store" if rep == 0 else "existing store"
         print(
-            f"runner: process start to first batch {m['cost/first_batch_s']:.2f} s ({what}); "
+            f"runner: process start to first batch {m['cost/process_first_batch_s']:.2f} s ({what}), "
+            f"of which the job's own start to first batch {m['cost/first_batch_s']:.2f} s; "
             f"whole tiny run {total:.1f} s"
         )
 

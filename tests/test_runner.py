@@ -315,3 +315,21 @@ def test_a_window_the_model_does_not_accept_is_not_applicable_in_a_sweep(home, s
         run_job(cfg)
     cfg["skip_unsupported_window"] = True
     assert run_job(cfg)["status"] == "not_applicable"
+
+
+def test_first_batch_cost_counts_from_the_jobs_own_start(home, store):
+    # two jobs in one process (as a sweep runs them): the second's cost/first_batch_s must not include
+    # the first job, while cost/process_first_batch_s (from process start) does
+    from motorsweep.train.job import run_job
+
+    base = ["model=ffnn_shallow", "window=20", *FAST, f"mlflow.tracking_uri={store}"]
+    t0 = time.time()
+    first = run_job(compose_run([*base, "seed=0"]))
+    first_wall = time.time() - t0
+    t1 = time.time()
+    second = run_job(compose_run([*base, "seed=1"]))
+    second_wall = time.time() - t1
+    m = MlflowClient(store).get_run(second["run_id"]).data.metrics
+    assert first["status"] == second["status"] == "finished"
+    assert 0 < m["cost/first_batch_s"] < second_wall
+    assert m["cost/process_first_batch_s"] - m["cost/first_batch_s"] >= first_wall

@@ -14,5 +14,5 @@ import time as _time
 __version__ = "0.1.0"
 
 # When motorsweep was first imported (about process start for `python -m motorsweep`), or $MOTORSWEEP_T0
-# when a benchmark sets it at spawn: the origin of a run's fixed-cost figure `cost/first_batch_s`.
+# when a benchmark sets it at spawn: the origin of a run's `cost/process_first_batch_s`.
 STARTED_AT = float(_os.environ.get("MOTORSWEEP_T0") or _time.time())

@@ -124,6 +124,7 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
     cfg: the resolved run configuration (see motorsweep.config.RunConfig). Returns
     {"status": "finished" | "skipped" | "failed" | "not_applicable", "run_id", "metrics", "reason"}.
     """
+    job_started_at = time.time()  # the origin of this job's `cost/first_batch_s`
     smallest = min_window(cfg["model"])
     if cfg.get("skip_unsupported_window") and cfg["window"] < smallest:
         log(f"not applicable: {run_name(cfg)} ({cfg['model']['name']} needs window >= {smallest})")
@@ -229,8 +230,11 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
                     "best_epoch": float(result.best_epoch),
                     "best/val/loss": result.best_val_loss,
                     "epochs_run": float(result.epochs_run),
-                    # fixed cost of a run: process start (or $MOTORSWEEP_T0, set by the bench) to first batch
-                    "cost/first_batch_s": result.first_batch_at - STARTED_AT,
+                    # fixed cost of this job: its own start to its first batch (store, dataset, model)
+                    "cost/first_batch_s": result.first_batch_at - job_started_at,
+                    # process start (or $MOTORSWEEP_T0, set by the bench) to first batch: imports included
+                    # for the first job of a process, every earlier job too for the later ones
+                    "cost/process_first_batch_s": result.first_batch_at - STARTED_AT,
                     "cost/epoch_s": epoch_s,
                     "cost/epoch_log_s": float(np.mean(log_times)),
                     "cost/log_fraction": float(np.mean(log_times)) / max(epoch_s, 1e-9),
