@@ -1,18 +1,22 @@
-"""Model speed on CPU: the fast diagonal BiRNN against PyTorch's nn.RNN and a step-by-step version.
+"""Training-step speed of the 14 models against the same process's SGEMM rate: one table.
 
-    python bench/bench_models.py [--batch 256] [--window 100] [--threads 2] [--reps 5] [--device cpu]
+    python bench/bench_models.py [--threads 1,2] [--reps 3] [--batch 256] [--window 100] [--quick]
+                                 [--device cpu|cuda]
 
-Prints the forward+backward time (median over --reps after one warm-up) of
+A training step is forward, backward and an SGD step, with an MSE loss, batch 256, W = 100 (the issue's
+protocol). GFLOP per step come from torch.utils.flop_counter.FlopCounterMode (matmuls and convolutions;
+elementwise work is not counted). SGEMM is a 2048^3 float32 matmul timed in the same round-robin as the
+models, so "% of SGEMM" = (the model's GFLOP/s) / (SGEMM's GFLOP/s) in the same process and minute.
 
-  * encdec_diag_birnn_skip with the fast recurrence (the model as trained),
-  * encdec_birnn_skip (its skips are PyTorch's fused nn.RNN),
-  * encdec_diag_birnn_skip with diag_impl=reference (the plain step-by-step diagonal RNN),
+Besides the 14 models the table has reference rows that the targets are ratios to: PyTorch's fused
+nn.RNN / nn.LSTM of the benchmark's size alone (forward+backward), and DiagBiRNN-Skip with the
+step-by-step diagonal recurrence. Below the table: DiagBiRNN-Skip's step over (its FLOPs / Skip's FLOP/s)
+(target <= 1.1), and each RNN/LSTM model over its fused kernel alone.
 
-then the four diagonal skip RNNs alone (fast vs step by step), and the forward+backward throughput of all
-14 models. Repetitions of the three networks are interleaved, so a load change on a shared machine hits
-them alike; the load average is printed with the numbers. On a machine whose cores other processes share,
-every number moves by several times from run to run (2-thread OpenMP regions wait for a descheduled
-thread): compare the ratios, and only between runs at a similar load.
+On a machine whose cores other processes share, every number moves by up to 2x from minute to minute:
+repetitions of all rows are interleaved so a load change hits them alike, the load average is printed
+before and after each thread count, and the ratios are what to compare. --quick: batch 64, three
+repetitions, one thread (1 thread is the least disturbed by other processes), no step-by-step row.
 """
 
 from __future__ import annotations
@@ -21,10 +25,16 @@ import argparse
 import os
 import statistics
 import time
+from collections.abc import Callable
 
 import torch
+from torch import nn
+from torch.utils.flop_counter import FlopCounterMode
 
-from motorsweep.models import MODELS, DiagBiRNN, build_model
+from motorsweep.models import MODELS, build_model
+from motorsweep.train.loop import reuse_freed_memory
+
+SGEMM_N = 2048
 
 
 def sync(device: torch.device) -> None:
@@ -32,16 +42,45 @@ def sync(device: torch.device) -> None:
         torch.cuda.synchronize()
 
 
-def train_step(model: torch.nn.Module, x: torch.Tensor) -> None:
-    """One forward + backward pass with an MSE-like loss (no optimiser step)."""
-    model.zero_grad(set_to_none=True)
-    model(x).square().mean().backward()
+def training_step(model: nn.Module, x: torch.Tensor) -> Callable[[], None]:
+    """A zero-argument callable: one forward + backward + SGD step of `model` on `x` (MSE to zero)."""
+    opt = torch.optim.SGD(model.parameters(), lr=1e-6)
+
+    def step() -> None:
+        opt.zero_grad(set_to_none=True)
+        model(x).square().mean().backward()
+        opt.step()
+
+    return step
 
 
-def interleaved_medians(steps: dict, reps: int, device: torch.device) -> dict[str, float]:
-    """Median seconds per call of each zero-argument callable; one warm-up each, repetitions round-robin."""
+def fused_alone(cell: str, layers: int, x: torch.Tensor) -> Callable[[], None]:
+    """Forward + backward of PyTorch's fused nn.RNN (ReLU) / nn.LSTM, 3 -> 32, alone (the RNN target)."""
+    rnn = (
+        nn.RNN(3, 32, layers, nonlinearity="relu", batch_first=True)
+        if cell == "rnn"
+        else nn.LSTM(3, 32, layers, batch_first=True)
+    ).to(x.device)
+    xt = x.transpose(1, 2)
+
+    def step() -> None:
+        rnn.zero_grad(set_to_none=True)
+        rnn(xt)[0].square().mean().backward()
+
+    return step
+
+
+def flops_of(step: Callable[[], None]) -> float:
+    with FlopCounterMode(display=False) as counter:
+        step()
+    return float(counter.get_total_flops())
+
+
+def interleaved(steps: dict[str, Callable[[], None]], reps: int, device: torch.device) -> dict[str, float]:
+    """Median seconds per call of each callable; one warm-up each, then `reps` round-robin rounds."""
     for fn in steps.values():
         fn()
+    sync(device)
     times: dict[str, list[float]] = {name: [] for name in steps}
     for _ in range(reps):
         for name, fn in steps.items():
@@ -53,76 +92,78 @@ def interleaved_medians(steps: dict, reps: int, device: torch.device) -> dict[st
     return {name: statistics.median(t) for name, t in times.items()}
 
 
+def rows(batch: int, window: int, device: torch.device, step_by_step: bool) -> dict[str, Callable]:
+    torch.manual_seed(0)
+    x = torch.randn(batch, 3, window, device=device)
+    steps = {key: training_step(build_model({"name": key}, window).to(device), x) for key in MODELS}
+    if step_by_step:
+        ref = build_model({"name": "encdec_diag_birnn_skip", "diag_impl": "reference"}, window).to(device)
+        steps["diag (step-by-step ref)"] = training_step(ref, x)
+    for cell in ("rnn", "lstm"):
+        for layers, depth in ((1, "shallow"), (2, "deep")):
+            steps[f"nn.{cell.upper()} {depth} alone"] = fused_alone(cell, layers, x)
+    a = torch.randn(SGEMM_N, SGEMM_N, device=device)
+    b = torch.randn(SGEMM_N, SGEMM_N, device=device)
+    steps["SGEMM 2048^3"] = lambda: torch.mm(a, b)
+    return steps
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--threads", default="1,2", help="comma-separated intra-op thread counts")
+    ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--window", type=int, default=100)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--reps", type=int, default=5)
-    ap.add_argument("--throughput-reps", type=int, default=3)
     ap.add_argument("--device", default="cpu")
-    ap.add_argument("--skip-throughput", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="batch 64, 3 reps, 1 thread: a short run")
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    # as the trainer does (train/job.py): gradients through the diagonal recurrence decay like u**k and
-    # reach float32's denormal range, where x86 arithmetic is ~100x slower
-    torch.set_flush_denormal(True)
-    torch.manual_seed(0)
+    if args.quick:
+        args.batch, args.reps, args.threads = 64, 3, "1"
     device = torch.device(args.device)
-    x = torch.randn(args.batch, 3, args.window, device=device)
+    # as training does (train/job.py, train/loop.py): denormals flushed, freed buffers kept in the heap
+    torch.set_flush_denormal(True)
+    reuse_freed_memory()
+    steps = rows(args.batch, args.window, device, step_by_step=not args.quick)
+    flops = {name: flops_of(fn) for name, fn in steps.items()}
+    threads = [int(t) for t in args.threads.split(",")]
+    results = {}
+    for n in threads:
+        torch.set_num_threads(n)
+        load_before = os.getloadavg()[0]
+        results[n] = (interleaved(steps, args.reps, device), load_before, os.getloadavg()[0])
+
     print(
-        f"device={device} threads={torch.get_num_threads()} batch={args.batch} W={args.window} "
-        f"torch={torch.__version__} loadavg={os.getloadavg()[0]:.1f}"
+        f"training step (forward + backward + SGD), batch {args.batch}, W = {args.window}, "
+        f"device {device}, torch {torch.__version__}, {os.cpu_count()} CPUs, median of {args.reps}"
     )
-
-    # 1. the three networks
-    nets = {
-        "encdec_diag_birnn_skip (fast diagonal)": {"name": "encdec_diag_birnn_skip"},
-        "encdec_birnn_skip (nn.RNN)": {"name": "encdec_birnn_skip"},
-        "encdec_diag_birnn_skip (step-by-step diagonal)": {
-            "name": "encdec_diag_birnn_skip",
-            "diag_impl": "reference",
-        },
-    }
-    models = {name: build_model(cfg, args.window).to(device) for name, cfg in nets.items()}
-    t = interleaved_medians({n: (lambda m=m: train_step(m, x)) for n, m in models.items()}, args.reps, device)
-    print(f"\nforward+backward, median of {args.reps} (loadavg {os.getloadavg()[0]:.1f} after):")
-    for name, sec in t.items():
-        print(f"  {name:<48} {sec * 1e3:9.1f} ms")
-    fast, birnn, slow = t.values()
-    print(f"  speedup fast vs step-by-step diagonal: {slow / fast:5.2f}x   (target >= 2)")
-    print(f"  speedup fast diagonal vs BiRNN-Skip:   {birnn / fast:5.2f}x   (target >= 1)")
-
-    # 2. the diagonal skip recurrences alone (encoder feature maps of W=100)
-    fast_model = models["encdec_diag_birnn_skip (fast diagonal)"]
-    with torch.no_grad():
-        feats, h = [], x
-        for conv in fast_model.encoder:
-            h = conv(h)
-            feats.append(h.detach().requires_grad_())
-    rnns = {impl: [DiagBiRNN(f.shape[1], impl=impl).to(device) for f in feats] for impl in DiagBiRNN.IMPLS}
-
-    def skips(impl: str) -> None:
-        sum(m(f).square().mean() for m, f in zip(rnns[impl], feats, strict=True)).backward()
-
-    t = interleaved_medians({impl: (lambda i=impl: skips(i)) for impl in rnns}, args.reps, device)
-    shapes = ", ".join(f"{f.shape[1]}x{f.shape[2]}" for f in feats)
-    print(f"\nthe four diagonal BiRNNs alone ({shapes}), forward+backward:")
-    for impl, sec in t.items():
-        print(f"  {impl:<48} {sec * 1e3:9.1f} ms")
-    print(f"  speedup: {t['reference'] / t['fast']:5.2f}x")
-
-    # 3. throughput of every model, for planning sweeps
-    if args.skip_throughput:
-        return
-    print(
-        f"\nforward+backward throughput, batch {args.batch}, W={args.window} "
-        f"(median of {args.throughput_reps}):"
-    )
-    for key in MODELS:
-        model = build_model({"name": key}, args.window).to(device)
-        sec = interleaved_medians({key: lambda m=model: train_step(m, x)}, args.throughput_reps, device)[key]
-        print(f"  {key:<24} {args.batch / sec:10.0f} windows/s  ({sec * 1e3:8.1f} ms/batch)")
+    head = f"{'model':<26} {'GFLOP':>7}"
+    for n in threads:
+        head += f" | {n}T ms {'GFLOP/s':>8} {'%SGEMM':>7} {'win/s':>8}"
+    print(head)
+    print("-" * len(head))
+    for name, fl in flops.items():
+        line = f"{name:<26} {fl / 1e9:7.2f}"
+        for n in threads:
+            t, _, _ = results[n]
+            sgemm = flops["SGEMM 2048^3"] / t["SGEMM 2048^3"]
+            rate = fl / t[name]
+            wins = f"{args.batch / t[name]:8.0f}" if not name.startswith("SGEMM") else f"{'':>8}"
+            line += f" | {t[name] * 1e3:8.1f} {rate / 1e9:8.1f} {100 * rate / sgemm:6.0f}% {wins}"
+        print(line)
+    for n in threads:
+        t, before, after = results[n]
+        skip_rate = flops["encdec_skip"] / t["encdec_skip"]
+        diag = t["encdec_diag_birnn_skip"] / (flops["encdec_diag_birnn_skip"] / skip_rate)
+        rnn = ", ".join(
+            f"{cell}_{depth} {t[f'{cell}_{depth}'] / t[f'nn.{cell.upper()} {depth} alone']:.2f}x"
+            for cell in ("rnn", "lstm")
+            for depth in ("shallow", "deep")
+        )
+        print(
+            f"{n} thread(s), load average {before:.1f} -> {after:.1f}: DiagBiRNN-Skip step / (its FLOPs at "
+            f"Skip's FLOP/s) = {diag:.2f} (target <= 1.1); model step / fused kernel alone: {rnn} "
+            f"(target <= 1.2)"
+        )
 
 
 if __name__ == "__main__":
