@@ -14,7 +14,7 @@ SCALE_ARGS := scale=$(SCALE)
 SWEEPS := benchmarks encdec loss finetune
 
 .DEFAULT_GOAL := help
-.PHONY: help install demo test test-slow test-all bench data plot ui sweep sweeps tables reproduce lint clean
+.PHONY: help install demo test test-slow test-all bench bench-all gpu-check data plot ui sweep sweeps tables reproduce lint clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -44,8 +44,14 @@ test-slow: install ## the long tests only (marked slow)
 test-all: install ## every test, slow ones included
 	$(PY) -m pytest -q -m "slow or not slow" $(ARGS)
 
-bench: install ## print speed and memory figures (simulator, data loader, models, tracking)
+bench: install ## one table: every model's training step vs the same run's SGEMM, 1 and 2 threads (ARGS=--quick)
+	$(PY) bench/bench_models.py $(ARGS)
+
+bench-all: install ## every bench script (simulator, data, models, tracking, report, runner, dead time)
 	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+gpu-check: install ## on a CUDA machine: 14 models vs the CPU (outputs, gradients), windows/s at batch 512
+	bash bench/gpu_check.sh $(ARGS)
 
 data: install ## generate a dataset: make data D=cpu (default tiny)
 	$(PY) -m motorsweep.data generate dataset=$(or $(D),tiny) $(ARGS)
