@@ -30,13 +30,8 @@ def bench_generation(dataset: str, root: Path, overrides: list[str]) -> dict:
     """Generate `dataset` into `root` in a child process; wall time, motor-s/s and peak RSS."""
     env = dict(os.environ, MOTORSWEEP_HOME=str(root))
     t0 = time.perf_counter()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "motorsweep.data", "generate", f"dataset={dataset}", *overrides],
-        env=env,
-        cwd=root,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
+    proc = subprocess.Popen([sys.executable, "-m", "motorsweep.data", "generate", f"dataset={dataset}",
+                             *overrides], env=env, cwd=root, stdout=subprocess.PIPE, text=True)
     out = proc.stdout.read()
     _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t0
@@ -48,15 +43,9 @@ def bench_generation(dataset: str, root: Path, overrides: list[str]) -> dict:
     motor_s = sum(e["n_samples"] for e in m["experiments"]) / m["sample_rate_hz"]
     gen_wall = m["generator"]["wall_s"]
     return {
-        "dataset": dataset,
-        "path": path,
-        "experiments": len(m["experiments"]),
-        "hours": motor_s / 3600,
-        "gib": sum(e["bytes"] for e in m["experiments"]) / 2**30,
-        "wall_s": wall,
-        "generate_s": gen_wall,
-        "motor_s_per_s": motor_s / gen_wall,
-        "motor_s_per_s_incl_start": motor_s / wall,
+        "dataset": dataset, "path": path, "experiments": len(m["experiments"]), "hours": motor_s / 3600,
+        "gib": sum(e["bytes"] for e in m["experiments"]) / 2**30, "wall_s": wall, "generate_s": gen_wall,
+        "motor_s_per_s": motor_s / gen_wall, "motor_s_per_s_incl_start": motor_s / wall,
         "peak_rss_mib": usage.ru_maxrss / 1024,  # Linux: kilobytes
     }
 
@@ -90,13 +79,8 @@ def bench_windows(path: Path, window: int = 100, batch_size: int = 512, seconds:
     g = torch.Generator().manual_seed(0)
     per_item = rate(DataLoader(windows, batch_size=batch_size, shuffle=True, num_workers=0, generator=g))
     bulk = rate(batched_loader(windows, batch_size, shuffle=True, generator=g))
-    return {
-        "windows": len(windows),
-        "setup_s": setup,
-        "per_item": per_item,
-        "batched": bulk,
-        "hours": ds.hours("train"),
-    }
+    return {"windows": len(windows), "setup_s": setup, "per_item": per_item, "batched": bulk,
+            "hours": ds.hours("train")}
 
 
 def main() -> None:
@@ -114,24 +98,18 @@ def main() -> None:
     try:
         print(f"generating {dataset} into {root} ...", flush=True)
         g = bench_generation(dataset, root, args.overrides)
-        print(
-            f"generation  {g['dataset']}: {g['experiments']} experiments, {g['hours']:.2f} h, "
-            f"{g['gib']:.2f} GiB on disk"
-        )
-        print(
-            f"            {g['generate_s']:.1f} s generating ({g['wall_s']:.1f} s with start-up and "
-            f"numba load): {g['motor_s_per_s']:,.0f} motor-s/s ({g['motor_s_per_s_incl_start']:,.0f} "
-            f"incl. start-up); peak RSS {g['peak_rss_mib']:,.0f} MiB"
-        )
+        print(f"generation  {g['dataset']}: {g['experiments']} experiments, {g['hours']:.2f} h, "
+              f"{g['gib']:.2f} GiB on disk")
+        print(f"            {g['generate_s']:.1f} s generating ({g['wall_s']:.1f} s with start-up and "
+              f"numba load): {g['motor_s_per_s']:,.0f} motor-s/s ({g['motor_s_per_s_incl_start']:,.0f} "
+              f"incl. start-up); peak RSS {g['peak_rss_mib']:,.0f} MiB")
         path = g["path"] if dataset == "cpu" and not args.overrides else None
         if path is None:
             print("generating cpu for the windows benchmark ...", flush=True)
             path = bench_generation("cpu", root, [])["path"]
         w = bench_windows(path, seconds=args.seconds)
-        print(
-            f"windows     cpu train split ({w['hours']:.2f} h, {w['windows']:,} windows of W=100), "
-            f"batch 512, shuffle, num_workers=0; set-up (fit + normalise) {w['setup_s']:.2f} s"
-        )
+        print(f"windows     cpu train split ({w['hours']:.2f} h, {w['windows']:,} windows of W=100), "
+              f"batch 512, shuffle, num_workers=0; set-up (fit + normalise) {w['setup_s']:.2f} s")
         print(f"            DataLoader(WindowDataset)  {w['per_item']:>12,.0f} windows/s")
         print(f"            batched_loader             {w['batched']:>12,.0f} windows/s")
     finally:

@@ -65,10 +65,8 @@ def main() -> None:
     t0 = time.perf_counter()
     simulate(cfg, [0], 0.02)
     warm = time.perf_counter() - t0
-    print(
-        f"sim {SIM_VERSION}: JIT compile {comp:.2f} s cold (import {imp:.2f} s), "
-        f"{warm:.2f} s with numba's cache warm"
-    )
+    print(f"sim {SIM_VERSION}: JIT compile {comp:.2f} s cold (import {imp:.2f} s), "
+          f"{warm:.2f} s with numba's cache warm")
 
     runs = [(t, args.batch, args.duration) for t in sorted({1, args.threads})]
     if args.paper_chunk:
@@ -83,15 +81,11 @@ def main() -> None:
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         motor_s = batch * duration
         plural = "s" if threads > 1 else ""
-        print(
-            f"sim: {motor_s / wall:.0f} motor-s per wall-s (batch {batch} x {duration:g} s, {threads} "
-            f"thread{plural}, dt={dt_us:.1f} us RK4 at {cfg.controller.control_hz:g} Hz control) "
-            f"in {wall:.2f} s; {motor_s / cpu:.0f} motor-s per CPU-s; load avg {load:.1f}"
-        )
-        print(
-            f"sim: output {x.nbytes / 2**20:.0f} MiB, RSS before {rss0:.0f} MiB, "
-            f"peak RSS {peak_rss_mib():.0f} MiB"
-        )
+        print(f"sim: {motor_s / wall:.0f} motor-s per wall-s (batch {batch} x {duration:g} s, {threads} "
+              f"thread{plural}, dt={dt_us:.1f} us RK4 at {cfg.controller.control_hz:g} Hz control) "
+              f"in {wall:.2f} s; {motor_s / cpu:.0f} motor-s per CPU-s; load avg {load:.1f}")
+        print(f"sim: output {x.nbytes / 2**20:.0f} MiB, RSS before {rss0:.0f} MiB, "
+              f"peak RSS {peak_rss_mib():.0f} MiB")
         del x
         if threads == args.threads and batch == args.batch:
             rate = motor_s / wall

@@ -65,10 +65,8 @@ def bench_store(label: str, uri: str, repeats: int = 50) -> None:
             run.log_metrics(values, step=epoch)
             epochs.append(time.perf_counter() - t)
     worst = sorted(epochs)[int(0.9 * len(epochs))]
-    print(
-        f"tracking: log_metrics per epoch {median_ms(epochs)} ({label}, {len(EPOCH_METRICS)} metrics, "
-        f"median of {repeats}; p90 {1000 * worst:.1f} ms)"
-    )
+    print(f"tracking: log_metrics per epoch {median_ms(epochs)} ({label}, {len(EPOCH_METRICS)} metrics, "
+          f"median of {repeats}; p90 {1000 * worst:.1f} ms)")
 
     model = torch.nn.LSTM(3, 64, num_layers=2, batch_first=True)  # ~50k parameters
     saves = []
@@ -77,10 +75,8 @@ def bench_store(label: str, uri: str, repeats: int = 50) -> None:
             t = time.perf_counter()
             run.log_model(model)
             saves.append(time.perf_counter() - t)
-    print(
-        f"tracking: log_model small LSTM {median_ms(saves[1:])} ({label}, median of 3 after a first "
-        f"{1000 * saves[0]:.0f} ms)"
-    )
+    print(f"tracking: log_model small LSTM {median_ms(saves[1:])} ({label}, median of 3 after a first "
+          f"{1000 * saves[0]:.0f} ms)")
 
 
 def start_server(folder: Path) -> tuple[subprocess.Popen, str]:
@@ -90,20 +86,9 @@ def start_server(folder: Path) -> tuple[subprocess.Popen, str]:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    cmd = [
-        str(Path(sys.executable).with_name("mlflow")),
-        "server",
-        "--host",
-        "127.0.0.1",
-        "--port",
-        str(port),
-        "--workers",
-        "1",
-        "--backend-store-uri",
-        f"sqlite:///{folder / 'server.db'}",
-        "--artifacts-destination",
-        str(folder / "server_artifacts"),
-    ]
+    cmd = [str(Path(sys.executable).with_name("mlflow")), "server", "--host", "127.0.0.1",
+           "--port", str(port), "--workers", "1", "--backend-store-uri", f"sqlite:///{folder / 'server.db'}",
+           "--artifacts-destination", str(folder / "server_artifacts")]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     url = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + 120
@@ -118,9 +103,8 @@ def start_server(folder: Path) -> tuple[subprocess.Popen, str]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--http", action="store_true", help="also time a local mlflow server")
     parser.add_argument("--repeats", type=int, default=50, help="log_metrics calls to time")
     args = parser.parse_args()
