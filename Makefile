@@ -14,7 +14,7 @@ SCALE_ARGS := scale=$(SCALE)
 SWEEPS := benchmarks encdec loss finetune
 
 .DEFAULT_GOAL := help
-.PHONY: help install demo test test-slow test-all test-cluster cluster-stop bench data plot ui sweep sweeps tables reproduce study lint clean
+.PHONY: help install demo test test-slow test-all test-cluster cluster-stop bench bench-all gpu-check data plot ui sweep sweeps tables reproduce study lint clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -66,8 +66,14 @@ cluster-stop: ## stop the scheduler and servers make test-cluster started (if it
 	-MOTORSWEEP_TRACKING_DIR=$(CLUSTER_DIR)/tracking scripts/tracking-server.sh stop
 	-MOTORSWEEP_SLURM_DIR=$(CLUSTER_DIR)/slurm scripts/slurm-local.sh stop
 
-bench: install ## print speed and memory figures (simulator, data loader, models, tracking)
+bench: install ## one table: every model's training step vs the same run's SGEMM, 1 and 2 threads (ARGS=--quick)
+	$(PY) bench/bench_models.py $(ARGS)
+
+bench-all: install ## every bench script (simulator, data, models, tracking, report, runner, dead time)
 	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+gpu-check: install ## on a CUDA machine: 14 models vs the CPU (outputs, gradients), windows/s at batch 512
+	bash bench/gpu_check.sh $(ARGS)
 
 data: install ## generate a dataset: make data D=cpu (default tiny)
 	$(PY) -m motorsweep.data generate dataset=$(or $(D),tiny) $(ARGS)

@@ -389,3 +389,21 @@ def test_device_and_precision_are_tags_and_part_of_the_identity(home, store):
         != tags["motorsweep.config_hash"]
     )
     assert config.config_hash(cfg, {**here, "device": "cuda"}) != tags["motorsweep.config_hash"]
+
+
+def test_first_batch_cost_counts_from_the_jobs_own_start(home, store):
+    # two jobs in one process (as a sweep runs them): the second's cost/first_batch_s must not include
+    # the first job, while cost/process_first_batch_s (from process start) does
+    from motorsweep.train.job import run_job
+
+    base = ["model=ffnn_shallow", "window=20", *FAST, f"mlflow.tracking_uri={store}"]
+    t0 = time.time()
+    first = run_job(compose_run([*base, "seed=0"]))
+    first_wall = time.time() - t0
+    t1 = time.time()
+    second = run_job(compose_run([*base, "seed=1"]))
+    second_wall = time.time() - t1
+    m = MlflowClient(store).get_run(second["run_id"]).data.metrics
+    assert first["status"] == second["status"] == "finished"
+    assert 0 < m["cost/first_batch_s"] < second_wall
+    assert m["cost/process_first_batch_s"] - m["cost/first_batch_s"] >= first_wall

@@ -142,6 +142,7 @@ class Job:
     identity: dict
     config_hash: str
     experiment_id: str
+    started_at: float  # time.time() when the job began: the origin of its `cost/first_batch_s`
 
     @property
     def name(self) -> str:
@@ -163,6 +164,7 @@ def prepare(cfg: dict) -> Job:
     The configuration hash covers the resolved source run (not `dataset:NAME`: retraining the source
     makes a new identity), the device type and the autocast dtype (a GPU bf16 run is not a CPU fp32 run).
     """
+    started_at = time.time()
     check(cfg)
     tcfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainerConfig), cfg["trainer"]))
     ecfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(EvalConfig), cfg["eval"]))
@@ -192,6 +194,7 @@ def prepare(cfg: dict) -> Job:
         identity,
         config_hash(cfg, identity),
         experiment_id,
+        started_at,
     )
 
 
@@ -296,8 +299,11 @@ def train(job: Job, run, model, normaliser: Normaliser, log=print) -> TrainResul
             "best_epoch": float(result.best_epoch),
             "best/val/loss": result.best_val_loss,
             "epochs_run": float(result.epochs_run),
-            # fixed cost of a run: process start (or $MOTORSWEEP_T0, set by the bench) to first batch
-            "cost/first_batch_s": result.first_batch_at - STARTED_AT,
+            # fixed cost of this job: its own start to its first batch (store, dataset, model)
+            "cost/first_batch_s": result.first_batch_at - job.started_at,
+            # process start (or $MOTORSWEEP_T0, set by the bench) to first batch: imports included for
+            # the first job of a process, every earlier job too for the later ones
+            "cost/process_first_batch_s": result.first_batch_at - STARTED_AT,
             "cost/epoch_s": epoch_s,
             "cost/epoch_log_s": float(np.mean(log_times)),
             "cost/log_fraction": float(np.mean(log_times)) / max(epoch_s, 1e-9),
