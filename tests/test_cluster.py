@@ -148,7 +148,9 @@ def test_a_sweep_of_four_jobs_lands_under_one_parent_and_a_rerun_submits_nothing
                                                          for w in (20, 30)]
     assert {r.info.status for r in children} == {"FINISHED"}
     assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parents[0].info.run_id}
-    assert {r.data.tags["motorsweep.sweep"] for r in parents} == {"sweeps/grid"}
+    # no sweep file: the parent (and its jobs' sweep tag) is named after the command line's overrides
+    (name,) = {r.data.tags["motorsweep.sweep"] for r in parents}
+    assert "model=ffnn_shallow,rnn_shallow window=20,30" in name
 
     # The server's store is the PostgreSQL database: it holds these five runs.
     import psycopg2
@@ -158,11 +160,13 @@ def test_a_sweep_of_four_jobs_lands_under_one_parent_and_a_rerun_submits_nothing
             cur.execute("select count(*), count(*) filter (where status = 'FINISHED') from runs")
             assert cur.fetchone() == (5, 5)
 
-    # Every job was a SLURM job that ran the preset's setup line; the four jobs started without the
-    # dataset and exactly one generated it (the others waited for its lock and opened the same folder).
+    # Every job was a SLURM job that ran the preset's setup line; the dataset did not exist yet: the
+    # launcher generated it once, before submitting (it computes each job's identity, which holds the
+    # dataset's digest), and no job generated it again.
     logs = [p.read_text() for p in (sweep_dir / ".submitit").glob("*/*_log.*")]
     assert sum("motorsweep-setup-ran on" in text for text in logs) == 4
-    assert sum("generating tiny" in text for text in logs) == 1
+    assert "generating tiny" in out.stderr + out.stdout
+    assert sum("generating tiny" in text for text in logs) == 0
     assert len({r.data.tags["motorsweep.dataset_path"] for r in children}) == 1
 
     folders = job_folders(sweep_dir)
@@ -248,9 +252,11 @@ def _long_ffnn(cluster) -> list:
 
 
 def test_a_job_that_raises_reports_its_error_in_the_sweep_output(cluster):
-    # A dataset folder that is not on the node (a shared filesystem not mounted there) fails in the job.
-    missing = cluster["root"] / "not-mounted"
+    # What start-up checks can see (a missing dataset folder, a bad value) stops the command before it
+    # submits anything; a run id the tracking server does not know is only found inside the job.
+    unknown = "0123456789abcdef0123456789abcdef"
     out = sweep(cluster, cluster["root"] / "sweeps" / "raises", "model=ffnn_shallow", "window=20",
-                "dataset=recordings", f"dataset.path={missing}", check=False)
+                "dataset=tiny", "mode=evaluate", f"init_from={unknown}", check=False)
     assert out.returncode != 0
-    assert f"DatasetError: no recordings folder {missing}" in out.stderr + out.stdout
+    text = out.stderr + out.stdout
+    assert "submitted 1 job(s)" in text and unknown in text and "not found" in text.lower(), text[-4000:]
