@@ -450,10 +450,10 @@ def summary(rows: list[ClaimRow]) -> str:
 
 
 def html_section(rows: list[ClaimRow]) -> str:
-    """The claims table and the per-claim verdicts as an HTML fragment for the top of index.html."""
+    """The per-claim verdicts, then the claims table, as an HTML fragment for the top of index.html."""
     import html as _html
 
     items = "".join(
         f"<li>{_html.escape(line[2:])}</li>" for line in summary(rows).splitlines() if line.startswith("- ")
     )
-    return to_html(claims_table(rows)) + f"<ul>{items.replace('**', '')}</ul>\n"
+    return f"<ul>{items.replace('**', '')}</ul>\n" + to_html(claims_table(rows))  # verdicts first
