@@ -256,7 +256,7 @@ def validate(cfg: dict, store: bool = True) -> None:
     smallest = conv_min_window(cfg["model"])
     if cfg["window"] < smallest and not cfg.get("skip_unsupported_window"):
         _fail("window", cfg["window"], f"model {cfg['model']['name']} needs window >= {smallest} "
-              f"(its unpadded convolutions); see {REFERENCE}, section Models")
+              f"(its unpadded convolutions); see {REFERENCE}, section 5 (the 14 models)")
     _check_dataset(cfg["dataset"])
     if store:
         check_store(cfg["mlflow"].get("tracking_uri"))

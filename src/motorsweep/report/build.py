@@ -51,7 +51,7 @@ def _index(selection: Selection, report: Report, out_dir: Path) -> Path:
     if selection.problem:
         lines += [f"**No runs read: {selection.problem}.** Every table shows dashes.", ""]
     lines += ["## The paper's claims", ""]
-    if any(r.n_seeds for r in report.claims):
+    if any(r.n_seeds >= 2 for r in report.claims):
         lines += [
             claims_mod.summary(report.claims).split("\n", 2)[2],
             "Table and intervals: [claims.md](claims.md) · [claims.tex](claims.tex) · "
@@ -155,7 +155,7 @@ def _index_html(selection: Selection, report: Report, out_dir: Path) -> Path:
     if selection.problem:
         parts.append(f"<p><b>No runs read: {esc(selection.problem)}.</b> Every table shows dashes.</p>")
     parts.append("<h2>The paper's claims</h2>")
-    if any(r.n_seeds for r in report.claims):
+    if any(r.n_seeds >= 2 for r in report.claims):
         parts.append(claims_mod.html_section(report.claims))
     else:
         parts.append(f"<p>{esc(claims_mod.NO_RUNS)}</p>")

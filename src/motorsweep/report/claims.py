@@ -279,7 +279,10 @@ def compare(
 # ---- the claims -------------------------------------------------------------------------------------------
 
 STUDY_SWEEP = "claims"
-NO_RUNS = "No claims runs yet: `make study` (or `python -m motorsweep +sweep=claims`) runs them."
+NO_RUNS = (
+    "No claim has two seeds to pair yet (claims.md lists what the runs give): `make study` (or "
+    "`python -m motorsweep +sweep=claims`) runs every side with three seeds."
+)
 
 
 def study_runs(records: list[RunRecord]) -> list[RunRecord]:
