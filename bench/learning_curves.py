@@ -1,15 +1,17 @@
 """Learning curves: validation loss against optimiser steps and wall-seconds, to choose a study budget.
 
-Trains one model per benchmark family, and DiagBiRNN-Skip with both losses, on the `cpu` dataset with a
-long step cap and early stopping, as real runs in the MLflow experiment `curves` (so every point of the
-figure is a logged value); then reads their `val/loss` histories back and draws them (PNG + PDF) with a
-summary table: the best validation loss, the step it came at, and the first step within 5 % / 2 % of it.
+Trains one model per benchmark family, and DiagBiRNN-Skip with both losses, on the `cpu` dataset with
+the study's trainer (`trainer=study`: plateau schedule, early stopping) and a longer step cap, as real
+runs in the MLflow experiment `curves` (so every point of the figure is a logged value); then reads their
+`val/loss` histories back and draws them (PNG + PDF) with a summary table: the best validation loss, the
+step it came at, the first step within 5 % / 2 % of it, and why the run stopped.
 
     python bench/learning_curves.py                       # all six curves, two at a time (one per core)
     python bench/learning_curves.py --plot-only           # redraw from the runs already in the store
     python bench/learning_curves.py --models rnn_shallow --max-steps 640
+    python bench/learning_curves.py --plot-only --experiment motorsweep --sweep claims   # the study's seed 0
 
-An "epoch" here is 32 batches of 128 windows (trainer=cpu), so the curve has a point every 32 steps.
+An "epoch" is 32 batches of 128 windows, so the curve has a point every 32 steps.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ CURVES = [  # (model, loss), the slowest first so they start at once
     ("lstm_shallow", "tv_mse"),
     ("cnn_shallow", "tv_mse"),
 ]
-STEPS_PER_EPOCH = 32  # trainer=cpu: windows_per_epoch 4096 / batch_size 128
+STEPS_PER_EPOCH = 32  # trainer=study: windows_per_epoch 4096 / batch_size 128
 
 
 def overrides(model: str, loss: str, args) -> list[str]:
@@ -38,10 +40,10 @@ def overrides(model: str, loss: str, args) -> list[str]:
         f"model={model}",
         f"loss={loss}",
         f"dataset={args.dataset}",
-        "trainer=cpu",
+        "trainer=study",
         f"trainer.epochs={epochs}",
-        f"trainer.patience={args.patience}",
-        f"trainer.lr_schedule={args.schedule}",
+        *([f"trainer.patience={args.patience}"] if args.patience is not None else []),
+        *([f"trainer.lr_schedule={args.schedule}"] if args.schedule is not None else []),
         "trainer.threads=1",
         "trainer.progress=false",
         f"window={args.window}",
@@ -93,11 +95,14 @@ def histories(args) -> list[dict]:
     for model, loss in CURVES:
         if args.models and model not in args.models:
             continue
-        rows = tracking.runs_frame(
-            args.experiment,
-            filter_string=f"tags.`motorsweep.model` = '{model}' and tags.`motorsweep.loss` = '{loss}'"
-            f" and tags.`motorsweep.dataset` = '{args.dataset}'",
+        where = (
+            f"tags.`motorsweep.model` = '{model}' and tags.`motorsweep.loss` = '{loss}'"
+            f" and tags.`motorsweep.dataset` = '{args.dataset}' and params.seed = '{args.seed}'"
+            " and tags.`motorsweep.mode` = 'train'"
         )
+        if args.sweep:
+            where += f" and tags.`motorsweep.sweep` = '{args.sweep}'"
+        rows = tracking.runs_frame(args.experiment, filter_string=where)
         rows = [r for r in rows if r["status"] == "FINISHED"]
         if not rows:
             print(f"no finished curve for {model} {loss}")
@@ -176,9 +181,10 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--dataset", default="cpu")
     p.add_argument("--models", nargs="*", default=[], help="only these model keys")
-    p.add_argument("--max-steps", type=int, default=4800, help="step cap of each curve")
-    p.add_argument("--patience", type=int, default=12, help="early-stopping patience, in 32-step epochs")
-    p.add_argument("--schedule", default="plateau", help="trainer.lr_schedule of the curves")
+    p.add_argument("--max-steps", type=int, default=2048, help="step cap of each curve (2x the study's)")
+    p.add_argument("--patience", type=int, default=None, help="early-stopping patience in epochs (study's)")
+    p.add_argument("--schedule", default=None, help="trainer.lr_schedule of the curves (study's: plateau)")
+    p.add_argument("--sweep", default=None, help="with --plot-only: only runs of this sweep (e.g. claims)")
     p.add_argument("--window", type=int, default=100)
     p.add_argument("--target", default="all")
     p.add_argument("--seed", type=int, default=0)

@@ -1,14 +1,17 @@
-# The claims study: Adam at a constant rate that drops 10x after patience/2 epochs without a better
-# validation loss, early stopping after `patience` such epochs, and a cap of 50 epochs of 32 batches of
-# 128 windows (1,600 steps). From the learning curves (bench/learning_curves.py, README): the rate cut
-# brings a 2-3x drop, and the models come within 5 % of their best between steps 1,200 and 1,600.
+# The claims study: Adam at 2e-3 on a cosine schedule to zero over 20 epochs of 32 batches of 128 windows
+# (640 steps, the two-hour budget on two cores), early stopping after 6 epochs that each bring less than
+# 1 % over the last improving one. A run that reaches the cap counts as converged (stopped=plateau) when
+# its last 2 epochs brought less than 1 % each; otherwise it is marked as capped (stopped=epochs).
+# Why this budget: README, "What the study finds" (bench/learning_curves.py).
 optimizer: adam
 lr: 2.0e-3
 weight_decay: 0.0
-lr_schedule: plateau
+lr_schedule: cosine
 batch_size: 128
-epochs: 50
-patience: 10
+epochs: 20
+patience: 6
+min_improvement: 0.01
+plateau_epochs: 2
 grad_clip: 1.0
 train_stride: 1
 windows_per_epoch: 4096

@@ -37,6 +37,13 @@ class TrainerConfig:
     batch_size: int = 256
     epochs: int = 20
     patience: int = 5  # early stopping on validation loss, in epochs
+    # An epoch improves only if its validation loss is this fraction below the last improving one, for
+    # early stopping and for the plateau schedule alike (0: any new best counts).
+    min_improvement: float = 0.0
+    lr_patience: Optional[int] = None  # plateau schedule: epochs without improvement before lr/10 (null: patience/2)
+    # A run that reaches `epochs` has converged (stopped=plateau) when its last plateau_epochs epochs each
+    # improved by less than min_improvement; otherwise its loss was still falling (stopped=epochs: the cap).
+    plateau_epochs: int = 2
     grad_clip: Optional[float] = 1.0  # max gradient norm; null turns clipping off
     train_stride: int = 1  # hop between training windows
     windows_per_epoch: Optional[int] = None  # random subset of training windows per epoch; null = all
@@ -228,6 +235,11 @@ def validate(cfg: dict, store: bool = True) -> None:
     for key in ("batch_size", "epochs", "train_stride"):
         _positive(cfg, f"trainer.{key}")
     _positive(cfg, "trainer.patience", zero_ok=True)
+    _positive(cfg, "trainer.lr_patience", optional=True, zero_ok=True)
+    _positive(cfg, "trainer.plateau_epochs")
+    gain = t.get("min_improvement", 0.0)
+    if isinstance(gain, bool) or not isinstance(gain, (int, float)) or not 0.0 <= gain < 1.0:
+        _fail("trainer.min_improvement", gain, "must be a fraction in [0, 1), e.g. 0.01 for 1 %")
     _positive(cfg, "trainer.num_workers", zero_ok=True)
     for key in ("windows_per_epoch", "val_windows", "threads"):
         _positive(cfg, f"trainer.{key}", optional=True)

@@ -28,6 +28,12 @@ _HI = np.float32(7.99881172180175781)  # beyond it the rational form is past its
 _TINY = np.float32(0.0004)  # below it tanh(v) == v to float32 precision
 
 
+def set_threads(n: int) -> None:
+    """Run the kernels' `prange` loops on at most `n` threads (in the calling thread, as numba's setting
+    is per thread), so a job limited to n torch threads does not oversubscribe the cores."""
+    numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
+
+
 @numba.njit(cache=True, inline="always")
 def tanh32(v):
     """float32 tanh as a 13/6 rational function (Eigen's fast float tanh); max abs error 4e-7."""

@@ -24,7 +24,7 @@ from motorsweep.config import EvalConfig, TrainerConfig, config_hash, run_settin
 from motorsweep.data import Normaliser, StoredDataset, WindowDataset, ensure_dataset, normalised_arrays
 from motorsweep.locks import file_lock, lock_path
 from motorsweep.losses import make_loss
-from motorsweep.models import build_model, family, min_window
+from motorsweep.models import build_model, diag_kernels, family, min_window
 from motorsweep.signals import INPUTS, channel_index
 from motorsweep.train.evaluate import evaluate_split
 from motorsweep.train.figures import prediction_figure
@@ -212,6 +212,7 @@ def setup(job: Job):
     the weights: this run's when it trains, the source run's when it only scores)."""
     if job.trainer.threads:
         torch.set_num_threads(job.trainer.threads)
+        diag_kernels.set_threads(job.trainer.threads)  # the recurrence kernels share the budget
     seed_everything(job.cfg["seed"])
     # Gradients through a recurrence decay like u**k (the diagonal RNN starts at |u| ~ 0.01) and reach
     # float32's denormal range within a few dozen steps, where x86 arithmetic is ~100x slower: the

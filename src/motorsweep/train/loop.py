@@ -33,7 +33,7 @@ class TrainResult:
     best_epoch: int
     best_val_loss: float
     epochs_run: int
-    stopped: str  # "epochs" | "early_stopping"
+    stopped: str  # "early_stopping" | "plateau" (converged at the cap) | "epochs" (the cap, still improving)
     history: list[dict] = field(default_factory=list)
     first_batch_at: float | None = None  # time.time() when the first training batch was in hand
 
@@ -124,7 +124,10 @@ def make_schedule(opt: torch.optim.Optimizer, cfg: TrainerConfig):
     if cfg.lr_schedule == "cosine":
         return torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(cfg.epochs, 1))
     if cfg.lr_schedule == "plateau":
-        return torch.optim.lr_scheduler.ReduceLROnPlateau(opt, patience=max(1, cfg.patience // 2))
+        patience = cfg.lr_patience if cfg.lr_patience is not None else max(1, cfg.patience // 2)
+        return torch.optim.lr_scheduler.ReduceLROnPlateau(
+            opt, patience=patience, threshold=cfg.min_improvement, threshold_mode="rel"
+        )
     raise ValueError(f"trainer.lr_schedule={cfg.lr_schedule!r}: use none, cosine or plateau")
 
 
@@ -180,6 +183,7 @@ def fit(
     opt = make_optimizer(model, cfg)
     schedule = make_schedule(opt, cfg)
     best_state, best_epoch, best_val = copy.deepcopy(model.state_dict()), 0, math.inf
+    last_improving = math.inf  # the loss of the last epoch that improved by min_improvement
     history: list[dict] = []
     step, bad_epochs, stopped = 0, 0, "epochs"
     first_batch_at = None
@@ -227,10 +231,12 @@ def fit(
             "epoch_time_s": time.perf_counter() - t0,
         }
         history.append(record)
-        improved = val_loss < best_val
+        improved = val_loss < best_val  # the best weights are kept however small the gain
         if improved:
-            best_val, best_epoch, bad_epochs = val_loss, epoch, 0
+            best_val, best_epoch = val_loss, epoch
             best_state = copy.deepcopy(model.state_dict())
+        if val_loss < last_improving * (1.0 - cfg.min_improvement):
+            last_improving, bad_epochs = val_loss, 0
         else:
             bad_epochs += 1
         log(
@@ -248,5 +254,7 @@ def fit(
             stopped = "early_stopping"
             break
 
+    if stopped == "epochs" and bad_epochs >= cfg.plateau_epochs:
+        stopped = "plateau"
     model.load_state_dict(best_state)
     return TrainResult(best_state, best_epoch, best_val, len(history), stopped, history, first_batch_at)
