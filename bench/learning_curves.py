@@ -50,7 +50,7 @@ def overrides(model: str, loss: str, args) -> list[str]:
         f"target={args.target}",
         f"seed={args.seed}",
         "eval.max_experiments=1",
-        f"mlflow.experiment={args.experiment}",
+        f"mlflow.experiment={args.experiment.split(',')[0]}",
     ]
 
 
@@ -92,36 +92,43 @@ def histories(args) -> list[dict]:
     tracking.configure(args.tracking_uri or paths.default_tracking_uri())
     client = MlflowClient()
     out = []
-    for model, loss in CURVES:
-        if args.models and model not in args.models:
-            continue
-        where = (
-            f"tags.`motorsweep.model` = '{model}' and tags.`motorsweep.loss` = '{loss}'"
-            f" and tags.`motorsweep.dataset` = '{args.dataset}' and params.seed = '{args.seed}'"
-            " and tags.`motorsweep.mode` = 'train'"
-        )
-        if args.sweep:
-            where += f" and tags.`motorsweep.sweep` = '{args.sweep}'"
-        rows = tracking.runs_frame(args.experiment, filter_string=where)
-        rows = [r for r in rows if r["status"] == "FINISHED"]
-        if not rows:
-            print(f"no finished curve for {model} {loss}")
-            continue
-        run = rows[0]  # newest first
-        val = sorted(client.get_metric_history(run["run_id"], "val/loss"), key=lambda m: m.step)
-        times = {m.step: m.value for m in client.get_metric_history(run["run_id"], "epoch_time_s")}
-        epochs = np.array([m.step for m in val])
-        out.append(
-            {
-                "model": model,
-                "loss": loss,
-                "run_id": run["run_id"],
-                "steps": epochs * STEPS_PER_EPOCH,
-                "seconds": np.cumsum([times.get(int(e), np.nan) for e in epochs]),
-                "val": np.array([m.value for m in val]),
-                "stopped": run["tags"].get("motorsweep.stopped", ""),
-            }
-        )
+    experiments = args.experiment.split(",")
+    for experiment in experiments:
+        for model, loss in CURVES:
+            if args.models and model not in args.models:
+                continue
+            where = (
+                f"tags.`motorsweep.model` = '{model}' and tags.`motorsweep.loss` = '{loss}'"
+                f" and tags.`motorsweep.dataset` = '{args.dataset}' and params.seed = '{args.seed}'"
+                " and tags.`motorsweep.mode` = 'train'"
+            )
+            if args.sweep:
+                where += f" and tags.`motorsweep.sweep` = '{args.sweep}'"
+            rows = tracking.runs_frame(experiment, filter_string=where)
+            rows = [r for r in rows if r["status"] == "FINISHED"]
+            if not rows:
+                print(f"no finished curve for {model} {loss} in experiment {experiment}")
+                continue
+            run = rows[0]  # newest first
+            val = sorted(client.get_metric_history(run["run_id"], "val/loss"), key=lambda m: m.step)
+            times = {m.step: m.value for m in client.get_metric_history(run["run_id"], "epoch_time_s")}
+            epochs = np.array([m.step for m in val])
+            params = run["params"]
+            cap = int(params.get("trainer.epochs", 0)) * STEPS_PER_EPOCH
+            schedule = f"{params.get('trainer.lr_schedule')} {cap}"
+            out.append(
+                {
+                    "model": model,
+                    "loss": loss,
+                    "schedule": schedule,  # e.g. "cosine 640": the schedule and its step cap
+                    "experiment": experiment,
+                    "run_id": run["run_id"],
+                    "steps": epochs * STEPS_PER_EPOCH,
+                    "seconds": np.cumsum([times.get(int(e), np.nan) for e in epochs]),
+                    "val": np.array([m.value for m in val]),
+                    "stopped": run["tags"].get("motorsweep.stopped", ""),
+                }
+            )
     return out
 
 
@@ -135,7 +142,7 @@ def summarise(curves: list[dict]) -> list[dict]:
         within = {p: int(c["steps"][np.argmax(c["val"] <= best * (1 + p / 100))]) for p in (5, 2)}
         rows.append(
             {
-                "curve": f"{c['model']} {c['loss']}",
+                "curve": f"{c['model']} {c['loss']}, {c['schedule']}",
                 "best_val": best,
                 "best_step": int(c["steps"][int(np.argmin(c["val"]))]),
                 "steps_within_5pct": within[5],
@@ -156,10 +163,13 @@ def draw(curves: list[dict], out: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    experiments = list(dict.fromkeys(c["experiment"] for c in curves))
+    styles = {e: ("-", "--", ":", "-.")[k % 4] for k, e in enumerate(experiments)}
     for c in curves:
-        name = f"{c['model']} ({c['loss']})"
-        axes[0].plot(c["steps"], c["val"], marker=".", label=name)
-        axes[1].plot(c["seconds"], c["val"], marker=".", label=name)
+        name = f"{c['model']} ({c['loss']}, {c['schedule']} steps)"
+        style = dict(marker=".", linestyle=styles.get(c["experiment"], "-"), label=name)
+        axes[0].plot(c["steps"], c["val"], **style)
+        axes[1].plot(c["seconds"], c["val"], **style)
     xlabels = ("optimiser steps (batch 128)", "training wall-seconds (1 thread, machine shared)")
     for ax, xlabel in zip(axes, xlabels, strict=True):
         ax.set_yscale("log")
@@ -189,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--target", default="all")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--jobs", type=int, default=2, help="curves trained at once (one thread each)")
-    p.add_argument("--experiment", default="curves")
+    p.add_argument("--experiment", default="curves", help="MLflow experiment(s), comma-separated to overlay")
     p.add_argument("--tracking-uri", default=None)
     p.add_argument("--out", default=None, help="output folder (default: <root>/reports/curves)")
     p.add_argument("--plot-only", action="store_true", help="draw from the runs already in the store")
