@@ -9,7 +9,8 @@ step it came at, the first step within 5 % / 2 % of it, and why the run stopped.
     python bench/learning_curves.py                       # all six curves, two at a time (one per core)
     python bench/learning_curves.py --plot-only           # redraw from the runs already in the store
     python bench/learning_curves.py --models rnn_shallow --max-steps 640
-    python bench/learning_curves.py --plot-only --experiment motorsweep --sweep claims   # the study's seed 0
+    python bench/learning_curves.py --plot-only --experiment motorsweep:claims,curves  # the study's seed 0
+                                                          # beside the longer curves
 
 An "epoch" is 32 batches of 128 windows, so the curve has a point every 32 steps.
 """
@@ -50,7 +51,7 @@ def overrides(model: str, loss: str, args) -> list[str]:
         f"target={args.target}",
         f"seed={args.seed}",
         "eval.max_experiments=1",
-        f"mlflow.experiment={args.experiment.split(',')[0]}",
+        f"mlflow.experiment={args.experiment.split(',')[0].partition(':')[0]}",
     ]
 
 
@@ -92,8 +93,9 @@ def histories(args) -> list[dict]:
     tracking.configure(args.tracking_uri or paths.default_tracking_uri())
     client = MlflowClient()
     out = []
-    experiments = args.experiment.split(",")
-    for experiment in experiments:
+    for entry in args.experiment.split(","):
+        experiment, _, sweep = entry.partition(":")
+        sweep = sweep or args.sweep
         for model, loss in CURVES:
             if args.models and model not in args.models:
                 continue
@@ -102,8 +104,8 @@ def histories(args) -> list[dict]:
                 f" and tags.`motorsweep.dataset` = '{args.dataset}' and params.seed = '{args.seed}'"
                 " and tags.`motorsweep.mode` = 'train'"
             )
-            if args.sweep:
-                where += f" and tags.`motorsweep.sweep` = '{args.sweep}'"
+            if sweep:
+                where += f" and tags.`motorsweep.sweep` = '{sweep}'"
             rows = tracking.runs_frame(experiment, filter_string=where)
             rows = [r for r in rows if r["status"] == "FINISHED"]
             if not rows:
@@ -199,7 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--target", default="all")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--jobs", type=int, default=2, help="curves trained at once (one thread each)")
-    p.add_argument("--experiment", default="curves", help="MLflow experiment(s), comma-separated to overlay")
+    p.add_argument("--experiment", default="curves",
+                   help="MLflow experiment(s), comma-separated to overlay; NAME:SWEEP: one sweep's runs")
     p.add_argument("--tracking-uri", default=None)
     p.add_argument("--out", default=None, help="output folder (default: <root>/reports/curves)")
     p.add_argument("--plot-only", action="store_true", help="draw from the runs already in the store")
