@@ -165,7 +165,7 @@ def _choice(key: str, value: Any, allowed: tuple[str, ...]) -> None:
 def conv_min_window(model_cfg: dict) -> int:
     """The smallest window a model accepts, from its config alone (no torch): unpadded convolutions of
     `kernels`/`strides` need (L-1)*s + k samples per layer, counted back from one output sample; models
-    without convolutions take any window. The same rule as `motorsweep.models.min_window` (tested)."""
+    without convolutions take any window. The same count as `motorsweep.models.min_window` (tested)."""
     kernels, strides = model_cfg.get("kernels"), model_cfg.get("strides")
     if not kernels or not strides or len(kernels) != len(strides):
         return 1
@@ -173,6 +173,16 @@ def conv_min_window(model_cfg: dict) -> int:
     for k, s in zip(reversed(list(kernels)), reversed(list(strides)), strict=True):
         length = (length - 1) * int(s) + int(k)
     return length
+
+
+def window_shortfall(model_cfg: dict, window: int, min_window=conv_min_window) -> str | None:
+    """The window rule: None when the model accepts `window`, else why not ("cnn_deep needs window >= 29").
+
+    min_window counts the model's smallest window: `conv_min_window` from the config alone (the start-up
+    checks, before torch loads) or `motorsweep.models.min_window` (the model's defaults filled in: the job
+    and the launcher). A run stops on it; a sweep with `skip_unsupported_window` leaves the job out."""
+    smallest = min_window(model_cfg)
+    return f"{model_cfg['name']} needs window >= {smallest}" if window < smallest else None
 
 
 def check_store(uri: str | None, timeout_s: float = 2.0) -> None:
@@ -266,10 +276,10 @@ def validate(cfg: dict, store: bool = True) -> None:
         _fail("init_from", cfg.get("init_from"), "mode=evaluate needs init_from=<run id> of the run to score")
     if not str(cfg["mlflow"].get("experiment") or "").strip():
         _fail("mlflow.experiment", cfg["mlflow"].get("experiment"), "must be a non-empty name")
-    smallest = conv_min_window(cfg["model"])
-    if cfg["window"] < smallest and not cfg.get("skip_unsupported_window"):
-        _fail("window", cfg["window"], f"model {cfg['model']['name']} needs window >= {smallest} "
-              f"(its unpadded convolutions); see {REFERENCE}, section 5 (the 14 models)")
+    short = window_shortfall(cfg["model"], cfg["window"])
+    if short and not cfg.get("skip_unsupported_window"):
+        _fail("window", cfg["window"], f"model {short} (its unpadded convolutions); see {REFERENCE}, "
+              f"section 5 (the 14 models)")
     _check_dataset(cfg["dataset"])
     if store:
         check_store(cfg["mlflow"].get("tracking_uri"))
@@ -332,6 +342,19 @@ _UNSHAPING = (
     "trainer.progress",
     "eval.batch_size",
 )
+
+
+def typed(cfg: dict) -> RunConfig:
+    """The typed view of a resolved run configuration (`resolved(...)`), made once where a job starts:
+    the schema's defaults filled in, every value of its field's type (else an OmegaConf error naming the
+    key). model, loss and dataset stay plain mappings: their own modules type them."""
+    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(RunConfig), cfg))
+
+
+def plain(cfg: RunConfig) -> dict:
+    """The plain dict of a typed configuration: what is hashed and logged. For a configuration Hydra
+    composed it equals the `resolved(...)` dict it was typed from, so identities stay the same."""
+    return dataclasses.asdict(cfg)
 
 
 def targets_of(target: str) -> list[str]:
