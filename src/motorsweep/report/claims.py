@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from motorsweep import record
 from motorsweep.models import MODELS, label
 from motorsweep.report.collect import RunRecord
 from motorsweep.report.tables import Table, comparable, pick_dataset, sig, to_html, to_latex, to_markdown
@@ -164,7 +165,8 @@ def _per_seed(runs: list[RunRecord], split: str, metric: str) -> dict[int, tuple
         if len(per_target) < len(TARGETS):
             continue
         try:
-            value = float(np.mean([per_target[t].metrics[f"{split}/{t}/{metric}"] for t in TARGETS]))
+            values = [per_target[t].metrics[record.score_name(split, t, metric)] for t in TARGETS]
+            value = float(np.mean(values))
         except KeyError:
             continue
         out[seed] = (value, list({r.run_id: r for r in per_target.values()}.values()))

@@ -14,9 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from motorsweep import paths
+from motorsweep import paths, record
 
-TAG = "motorsweep."
 FINISHED = "FINISHED"
 FAILED_STATES = ("FAILED", "KILLED")
 SENSOR_PREFIX = "sensor"  # dataset names of the sensor domain (Table 4): "sensor", "sensor_cpu", ...
@@ -44,7 +43,7 @@ class RunRecord:
     init_from: str
     parent_run_id: str
     failure: str
-    stopped: str = ""  # why training ended (tag motorsweep.stopped): early_stopping | epochs | cap
+    stopped: str = ""  # why training ended: early_stopping | plateau | epochs (older runs: cap)
     metrics: dict[str, float] = field(default_factory=dict, hash=False, compare=False)
     artifact_uri: str = field(default="", compare=False)  # the run's artifact root, for the figures
     # What a table holds equal between the runs it compares (`config.run_settings`: eval.margin,
@@ -87,25 +86,25 @@ def to_record(row: dict[str, Any]) -> RunRecord:
     tags = row["tags"]
 
     def tag(name: str) -> str:
-        return tags.get(TAG + name, "") or ""
+        return tags.get(name, "") or ""
 
     return RunRecord(
         run_id=row["run_id"],
         run_name=row.get("run_name") or "",
         status=row["status"],
         start_time=int(row.get("start_time") or 0),
-        model=tag("model"),
-        window=_int(tags.get(TAG + "window")),
-        loss=tag("loss"),
-        dataset=tag("dataset"),
-        target=tag("target"),
-        seed=_int(tags.get(TAG + "seed")),
-        mode=tag("mode") or "train",
-        sweep=tag("sweep"),
-        init_from=tag("init_from"),
+        model=tag(record.MODEL_TAG),
+        window=_int(tags.get(record.WINDOW_TAG)),
+        loss=tag(record.LOSS_TAG),
+        dataset=tag(record.DATASET_TAG),
+        target=tag(record.TARGET_TAG),
+        seed=_int(tags.get(record.SEED_TAG)),
+        mode=tag(record.MODE_TAG) or "train",
+        sweep=tag(record.SWEEP_TAG),
+        init_from=tag(record.INIT_FROM_TAG),
         parent_run_id=row.get("parent_run_id") or "",
-        failure=tag("failure"),
-        stopped=tag("stopped"),
+        failure=tag(record.FAILURE_TAG),
+        stopped=tag(record.STOPPED_TAG),
         metrics=dict(row["metrics"]),
         artifact_uri=row.get("artifact_uri") or "",
         settings=_settings(tags),
@@ -115,13 +114,13 @@ def to_record(row: dict[str, Any]) -> RunRecord:
 def _settings(tags: dict[str, str]) -> dict[str, Any]:
     """The run's settings tag as a dict; a precision/device tag alone still counts as "precision"."""
     try:
-        settings = json.loads(tags.get(TAG + "settings") or "{}")
+        settings = json.loads(tags.get(record.SETTINGS_TAG) or "{}")
     except json.JSONDecodeError:
         settings = {}
     if not isinstance(settings, dict):
         settings = {}
-    if "precision" not in settings and tags.get(TAG + "precision"):
-        settings["precision"] = f"{tags.get(TAG + 'device') or '?'}/{tags[TAG + 'precision']}"
+    if "precision" not in settings and tags.get(record.PRECISION_TAG):
+        settings["precision"] = f"{tags.get(record.DEVICE_TAG) or '?'}/{tags[record.PRECISION_TAG]}"
     return settings
 
 
@@ -129,7 +128,7 @@ def _parent_entry(row: dict[str, Any]) -> dict[str, Any]:
     tags = row["tags"]
     return {
         "run_id": row["run_id"],
-        "sweep": tags.get(TAG + "sweep", ""),
+        "sweep": tags.get(record.SWEEP_TAG, ""),
         "run_name": row.get("run_name") or "",
         "status": row["status"],
         "start_time": row.get("start_time") or 0,
@@ -175,7 +174,7 @@ def load_runs(
         return Selection(uri, experiment, source, [], [], problem=f"no MLflow store at {db}")
 
     clauses = [filter_string] if filter_string else []
-    queries = [[*clauses, f"tags.`{TAG}sweep` = '{_quote(s)}'"] for s in sweeps] or [clauses]
+    queries = [[*clauses, f"tags.`{record.SWEEP_TAG}` = '{_quote(s)}'"] for s in sweeps] or [clauses]
     rows: dict[str, dict[str, Any]] = {}
     try:
         for q in queries:
@@ -199,8 +198,9 @@ def load_runs(
         # status); one tag query over the few parent runs, answered by SQL on a SQLite store
         wanted = {r.get("parent_run_id") for r in rows.values()} - set(rows) - {None, ""}
         if wanted:
-            for row in tracking.runs_frame(experiment, filter_string=f"tags.`{TAG}kind` = 'parent'",
-                                           include_parents=True, tracking_uri=uri):
+            parents_only = f"tags.`{record.KIND_TAG}` = '{record.PARENT_KIND}'"
+            for row in tracking.runs_frame(experiment, filter_string=parents_only, include_parents=True,
+                                           tracking_uri=uri):
                 if row["run_id"] in wanted:
                     rows.setdefault(row["run_id"], row)
     except Exception as exc:  # an unknown experiment: MLflow's wording varies ("Invalid experiment ID", ...)
@@ -209,8 +209,8 @@ def load_runs(
         return Selection(uri, experiment, source, [], [], problem=f"no experiment {experiment!r} in {uri}")
 
     ordered = sorted(rows.values(), key=lambda r: -(r.get("start_time") or 0))  # newest first
-    parents = [_parent_entry(r) for r in ordered if r["tags"].get(TAG + "kind") == "parent"]
-    records = [to_record(r) for r in ordered if r["tags"].get(TAG + "kind") != "parent"]
+    parents = [_parent_entry(r) for r in ordered if r["tags"].get(record.KIND_TAG) == record.PARENT_KIND]
+    records = [to_record(r) for r in ordered if r["tags"].get(record.KIND_TAG) != record.PARENT_KIND]
     return Selection(uri, experiment, source, records, parents)
 
 

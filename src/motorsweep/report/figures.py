@@ -17,14 +17,15 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import QuadMesh
 from matplotlib.figure import Figure
 
+from motorsweep import record
 from motorsweep.metrics import draw_sc_smape
 from motorsweep.models import MODELS, label
 from motorsweep.report.collect import RunRecord
 from motorsweep.report.tables import DIAG, FINETUNE_HINT, Table
 from motorsweep.signals import SAMPLE_RATE_HZ, TARGETS, UNITS
 
-SC_SMAPE = "eval/sc_smape_test.npz"
-PREDICTION = "eval/prediction_test.npz"
+SC_SMAPE = record.sc_smape_artifact("test")
+PREDICTION = record.prediction_artifact("test")
 
 
 @dataclass

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from motorsweep import record
 from motorsweep.models import MODELS, build_model, default_config, label, summarize
 from motorsweep.report.collect import FAILED_STATES, RunRecord
 from motorsweep.signals import TARGETS, UNITS
@@ -406,7 +407,7 @@ def comparable(
     for why, n in differs.most_common():
         t.note(f"{prefix}{n} finished run{'s' * (n > 1)} not comparable left out: {why}.")
     for split in splits:
-        name = f"{split}/n_steps"
+        name = record.steps_name(split)
         steps = Counter(r.metrics[name] for r in kept if r.finished and name in r.metrics)
         if len(steps) < 2:
             continue
@@ -480,11 +481,12 @@ def _seed_scores(cell: dict[str, Any]) -> dict[str, Any] | None:
     else:
         per_target = cell["single"]
     try:
-        crit = float(np.mean([per_target[t].metrics[f"val/{t}/smape"] for t in TARGETS]))
+        crit = float(np.mean([per_target[t].metrics[record.score_name("val", t, "smape")] for t in TARGETS]))
         scores = {
-            m: float(np.mean([per_target[t].metrics[f"test/{t}/{m}"] for t in TARGETS])) for m in METRICS
+            m: float(np.mean([per_target[t].metrics[record.score_name("test", t, m)] for t in TARGETS]))
+            for m in METRICS
         }
-        n_params = per_target[TARGETS[0]].metrics["n_params"]
+        n_params = per_target[TARGETS[0]].metrics[record.N_PARAMS]
     except KeyError:
         return None
     return {
@@ -623,7 +625,7 @@ def _per_target(t: Table, groups: dict[str, list[RunRecord]], hint: str) -> dict
             if not chosen:
                 chosen = [r for r in runs if r.target == "all"]
             used[(name, target)] = [
-                r for r in chosen if all(f"test/{target}/{m}" in r.metrics for m in METRICS)
+                r for r in chosen if all(record.score_name("test", target, m) in r.metrics for m in METRICS)
             ]
             if len(used[(name, target)]) < len(chosen):
                 t.note(
@@ -641,7 +643,7 @@ def _per_target(t: Table, groups: dict[str, list[RunRecord]], hint: str) -> dict
             ids += [r.run_id for r in runs]
             multi |= any(r.target == "all" for r in runs)
             cells.append(len(runs) if runs else None)
-            cells += [Stat.of(r.metrics[f"test/{target}/{m}"] for r in runs) for m in METRICS]
+            cells += [Stat.of(r.metrics[record.score_name("test", target, m)] for r in runs) for m in METRICS]
         row = t.add_row(cells, ids)
         if multi:
             t.note(

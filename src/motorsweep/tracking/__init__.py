@@ -1,12 +1,14 @@
 """MLflow tracking: the one place in motorsweep that talks to MLflow.
 
-  store   configure(tracking_uri) -> uri, ensure_experiment(name) -> id, tag names, SQLite retries
+  store   configure(tracking_uri) -> uri, ensure_experiment(name) -> id, SQLite retries
   runs    RunLogger (one job's run), flatten_config, git_commit, previous_runs (resume), runs_frame,
           metric_history, download, load_model, key_params,
           log_dataset_input (the Dataset column), log_torch_model (the Models column),
           register_best (the model registry, alias @best)
   sweep   SweepCallback (Hydra: one parent run per multirun, named after the sweep),
           parent_run_id(sweep_dir), current_sweep()
+
+The names a run is recorded under (motorsweep.* tags, metrics, artifacts) live in `motorsweep.record`.
 
 Typical job:
     configure(cfg.mlflow.tracking_uri); exp = ensure_experiment(cfg.mlflow.experiment)
@@ -22,6 +24,20 @@ os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 # Two "View run ... at: http://..." lines per finished run against a server; the parent run names the sweep.
 os.environ.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")
 
+from motorsweep.record import (  # noqa: E402
+    CONFIG_HASH_TAG,
+    DEVICE_TAG,
+    FAILURE_TAG,
+    HEARTBEAT_TAG,
+    HOST_TAG,
+    INIT_FROM_TAG,
+    KIND_TAG,
+    PID_TAG,
+    PRECISION_TAG,
+    SETTINGS_HASH_TAG,
+    SETTINGS_TAG,
+    SWEEP_TAG,
+)
 from motorsweep.tracking.runs import (  # noqa: E402
     KEY_PARAMS,
     STALE_AFTER_S,
@@ -44,19 +60,7 @@ from motorsweep.tracking.runs import (  # noqa: E402
     runs_frame,
 )
 from motorsweep.tracking.store import (  # noqa: E402
-    CONFIG_HASH_TAG,
-    DEVICE_TAG,
-    FAILURE_TAG,
-    HEARTBEAT_TAG,
-    HOST_TAG,
-    INIT_FROM_TAG,
-    KIND_TAG,
     PARENT_TAG,
-    PID_TAG,
-    PRECISION_TAG,
-    SETTINGS_HASH_TAG,
-    SETTINGS_TAG,
-    SWEEP_TAG,
     configure,
     ensure_experiment,
     retry_locked,

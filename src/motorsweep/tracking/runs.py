@@ -32,20 +32,18 @@ from mlflow.utils.validation import (
 )
 
 from motorsweep import __version__
-from motorsweep.tracking.store import (
+from motorsweep.record import (
     CONFIG_HASH_TAG,
     FAILURE_TAG,
     GIT_TAG,
     HEARTBEAT_TAG,
     HOST_TAG,
     KIND_TAG,
-    PARENT_TAG,
+    PARENT_KIND,
     PID_TAG,
     VERSION_TAG,
-    hostname,
-    retry_locked,
-    sqlite_path,
 )
+from motorsweep.tracking.store import PARENT_TAG, hostname, retry_locked, sqlite_path
 
 log = logging.getLogger(__name__)
 
@@ -533,7 +531,7 @@ def runs_frame(experiment: str, parent_run_id: str | None = None, filter_string:
     rows = []
     for row in found:
         tags = row["tags"]
-        if tags.get(KIND_TAG) == "parent" and not include_parents:
+        if tags.get(KIND_TAG) == PARENT_KIND and not include_parents:
             continue
         rows.append({**{k: row[k] for k in _RUN_FIELDS}, "parent_run_id": tags.get(PARENT_TAG), "tags": tags,
                      "params": row["params"], "metrics": row["metrics"]})

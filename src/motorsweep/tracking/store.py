@@ -1,4 +1,4 @@
-"""Where runs are stored: the tracking URI, experiments, tag names, and retries for a shared SQLite file.
+"""Where runs are stored: the tracking URI, experiments, and retries for a shared SQLite file.
 
 SQLite is the default store (`<root>/mlflow.db`, artifacts in `<root>/mlartifacts`). Two things make a
 shared SQLite file fragile and are handled here:
@@ -41,22 +41,6 @@ except ImportError:  # pragma: no cover
 
 log = logging.getLogger(__name__)
 
-# Tag names shared by training, the sweep callback and the report (CONTRACTS.md, "Tracking").
-TAG = "motorsweep."
-CONFIG_HASH_TAG = TAG + "config_hash"
-FAILURE_TAG = TAG + "failure"
-KIND_TAG = TAG + "kind"  # "parent" for a sweep's run; jobs leave it unset
-SWEEP_TAG = TAG + "sweep"
-HOST_TAG = TAG + "host"
-PID_TAG = TAG + "pid"
-HEARTBEAT_TAG = TAG + "heartbeat"  # unix seconds of the last log_metrics call
-VERSION_TAG = TAG + "version"
-GIT_TAG = TAG + "git_commit"
-INIT_FROM_TAG = TAG + "init_from"  # the resolved source run id of a fine-tune or evaluation run
-DEVICE_TAG = TAG + "device"  # resolved device type: cpu | cuda
-PRECISION_TAG = TAG + "precision"  # what training autocast to: fp32 | bf16 | fp16
-SETTINGS_TAG = TAG + "settings"  # JSON {dotted key: value}: what a table holds equal between its cells
-SETTINGS_HASH_TAG = TAG + "settings_hash"  # digest of the settings, for a search
 PARENT_TAG = "mlflow.parentRunId"  # MLflow's own nesting tag: the UI folds children under it
 
 T = TypeVar("T")

@@ -35,22 +35,22 @@ from mlflow import MlflowClient
 from mlflow.entities import Param, RunTag
 from omegaconf import DictConfig, OmegaConf
 
-from motorsweep.tracking.runs import _search, _truncate, default_tags, mark_stale
-from motorsweep.tracking.store import (
+from motorsweep.record import (
+    ATTEMPTS_TAG,
     FAILURE_TAG,
     KIND_TAG,
-    PARENT_TAG,
+    OVERRIDES_TAG,
+    PARENT_KIND,
+    SWEEP_DIR_TAG,
     SWEEP_TAG,
-    configure,
-    ensure_experiment,
-    retry_locked,
+    children_tag,
 )
+from motorsweep.tracking.runs import _search, _truncate, default_tags, mark_stale
+from motorsweep.tracking.store import PARENT_TAG, configure, ensure_experiment, retry_locked
 
 PARENT_ENV = "MOTORSWEEP_PARENT_RUN_ID"
 SWEEP_ENV = "MOTORSWEEP_SWEEP"  # the parent's name, for the jobs' `motorsweep.sweep` tag
 PARENT_FILE = "mlflow_parent_run_id"
-ATTEMPTS_TAG = "motorsweep.attempts"
-OVERRIDES_TAG = "motorsweep.overrides"
 MAX_NAME = 250  # a parent named by a long command line keeps its first characters
 _LAST_FAILURES: list[str] = []  # what the last sweep closed in this process listed as failed
 
@@ -122,11 +122,11 @@ class SweepCallback(Callback):
         experiment_id = ensure_experiment(self.experiment)
         client = MlflowClient(self._uri)
         # A sweep killed outright on this host left its parent RUNNING; close it now.
-        mark_stale(_search(client, [experiment_id], f"tags.`{KIND_TAG}` = 'parent' and "
+        mark_stale(_search(client, [experiment_id], f"tags.`{KIND_TAG}` = '{PARENT_KIND}' and "
                                                     "attributes.status = 'RUNNING'"), stale_after_s=None)
         overrides = " ".join(OmegaConf.select(config, "hydra.overrides.task", default=None) or [])
         name = sweep_name(config, self.sweep_name, overrides, sweep_dir)
-        tags = {**default_tags(), KIND_TAG: "parent", SWEEP_TAG: name, "motorsweep.sweep_dir": str(sweep_dir),
+        tags = {**default_tags(), KIND_TAG: PARENT_KIND, SWEEP_TAG: name, SWEEP_DIR_TAG: str(sweep_dir),
                 OVERRIDES_TAG: _truncate(overrides, 8000)}
         self._started_ms = int(time.time() * 1000)
         earlier = (self._earlier_parent(client, sweep_dir, experiment_id)
@@ -161,7 +161,7 @@ class SweepCallback(Callback):
         except Exception:  # no file, or a run this store does not have (another store, deleted)
             return None
         ours = run.info.experiment_id == experiment_id and run.info.lifecycle_stage == "active"
-        return run if ours and run.data.tags.get(KIND_TAG) == "parent" else None
+        return run if ours and run.data.tags.get(KIND_TAG) == PARENT_KIND else None
 
     @staticmethod
     def _same_sweep(client: MlflowClient, experiment_id: str, name: str, overrides: str):
@@ -169,7 +169,7 @@ class SweepCallback(Callback):
         running (a RUNNING one left after `mark_stale` belongs to a live sweep), or None."""
         if "'" in name:
             return None
-        query = f"tags.`{KIND_TAG}` = 'parent' and tags.`{SWEEP_TAG}` = '{name}'"
+        query = f"tags.`{KIND_TAG}` = '{PARENT_KIND}' and tags.`{SWEEP_TAG}` = '{name}'"
         found = _search(client, [experiment_id], query)
         for run in found:  # newest first
             if run.info.status != "RUNNING" and run.data.tags.get(OVERRIDES_TAG, "") == overrides:
@@ -224,7 +224,7 @@ class SweepCallback(Callback):
         children = _search(client, [experiment_id], f"tags.`{PARENT_TAG}` = '{run_id}'")
         counts = Counter(r.info.status.lower() for r in children)
         statuses = {"finished", "failed", "killed", "running", *counts}  # zeros too: a rerun overwrites
-        tags = [RunTag(f"motorsweep.children.{s}", str(counts[s])) for s in sorted(statuses)]
+        tags = [RunTag(children_tag(s), str(counts[s])) for s in sorted(statuses)]
         failures = self._failures(children)
         _LAST_FAILURES[:] = failures
         if failures:
