@@ -138,7 +138,7 @@ def test_one_configuration_started_twice_at_once_trains_once(own_home, store, tm
     from motorsweep.train.job import prepare
 
     cfg = compose_run([*FAST, f"mlflow.tracking_uri={store}"])
-    lock = lock_path(prepare(cfg).config_hash, own_home)  # the identity run_job locks on
+    lock = lock_path(prepare(config.typed(cfg)).config_hash, own_home)  # the identity run_job locks on
     env = dict(os.environ, MOTORSWEEP_HOME=str(own_home), PYTHONUNBUFFERED="1")
     logs = [tmp_path / f"job{k}.log" for k in range(2)]
     with file_lock(lock):  # hold the job's lock: both processes must reach it and wait

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from motorsweep.config import EvalConfig
 from motorsweep.train.evaluate import predict_experiment, scored_steps
 
 
@@ -84,12 +85,12 @@ def experiments_with_i_d_equal_to_u_d(n: int = 2, T: int = 700, seed: int = 0) -
 @pytest.mark.parametrize("mode", ["seq2seq", "middle"])
 def test_a_model_returning_the_true_target_scores_mae_0_and_r2_1(mode):
     from motorsweep.data import Normaliser
-    from motorsweep.signals import CHANNELS, INPUTS
+    from motorsweep.signals import CHANNELS
     from motorsweep.train.evaluate import evaluate_split
 
     exps = experiments_with_i_d_equal_to_u_d()
     norm = Normaliser.fit(exps, list(CHANNELS))
-    s = evaluate_split(Echo(mode), exps, norm, list(INPUTS), ["i_d"], 40, torch.device("cpu"), margin=50)
+    s = evaluate_split(Echo(mode), exps, norm, EvalConfig(margin=50), window=40, targets=["i_d"])
     assert s.n_steps == 2 * (700 - 2 * 50) and s.n_experiments == 2
     m = s.metrics["i_d"]
     assert m["mae"] == pytest.approx(0.0, abs=1e-4) and m["rmse"] == pytest.approx(0.0, abs=1e-4)
@@ -99,7 +100,7 @@ def test_a_model_returning_the_true_target_scores_mae_0_and_r2_1(mode):
 @pytest.mark.parametrize("mode", ["seq2seq", "middle"])
 def test_a_constant_offset_is_scored_in_physical_units(mode):
     from motorsweep.data import Normaliser
-    from motorsweep.signals import CHANNELS, INPUTS
+    from motorsweep.signals import CHANNELS
     from motorsweep.train.evaluate import evaluate_split
 
     exps = experiments_with_i_d_equal_to_u_d(seed=1)
@@ -108,9 +109,7 @@ def test_a_constant_offset_is_scored_in_physical_units(mode):
     lo = min(float(e[:, col].min()) for e in exps)
     hi = max(float(e[:, col].max()) for e in exps)
     offset_a = 0.1 * (hi - lo) / 2  # 0.1 in (-1, 1) units is 5 % of the range, in amperes
-    s = evaluate_split(
-        Echo(mode, 0.1), exps, norm, list(INPUTS), ["i_d"], 40, torch.device("cpu"), margin=50, step=3
-    )
+    s = evaluate_split(Echo(mode, 0.1), exps, norm, EvalConfig(margin=50, step=3), window=40, targets=["i_d"])
     m = s.metrics["i_d"]
     assert m["mae"] == pytest.approx(offset_a, rel=1e-4) and m["rmse"] == pytest.approx(offset_a, rel=1e-4)
     scored = np.concatenate([e[np.arange(50, 650, 3), col] for e in exps]).astype(np.float64)

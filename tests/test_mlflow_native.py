@@ -22,9 +22,10 @@ def compose_run(overrides: list[str]) -> dict:
 
 
 def test_a_finished_run_reads_back_with_mlflow_alone_and_registers_as_best(home, store, tmp_path):
+    from motorsweep.record import load_run_model
     from motorsweep.report import build_report, load_runs
     from motorsweep.report.__main__ import register_table2
-    from motorsweep.train.job import load_run_model, run_job
+    from motorsweep.train.job import run_job
 
     cfg = compose_run(["model=cnn_shallow", "window=60", "target=all", f"mlflow.tracking_uri={store}", *FAST])
     out = run_job(cfg)
@@ -68,7 +69,7 @@ def test_a_finished_run_reads_back_with_mlflow_alone_and_registers_as_best(home,
 def test_load_run_model_still_reads_runs_with_only_the_state_dict(home, store, tmp_path):
     from motorsweep.data import Normaliser, ensure_dataset
     from motorsweep.models import build_model
-    from motorsweep.train.job import load_run_model
+    from motorsweep.record import load_run_model
 
     tracking.configure(store)
     exp = tracking.ensure_experiment("old")

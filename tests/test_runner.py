@@ -62,7 +62,8 @@ def test_every_model_config_composes_and_builds():
     ],
 )
 def test_one_short_training_run_per_family(home, store, model, window):
-    from motorsweep.train.job import load_run_model, run_job
+    from motorsweep.record import load_run_model
+    from motorsweep.train.job import run_job
 
     cfg = compose_run(
         [

@@ -20,8 +20,8 @@ from mlflow import MlflowClient
 from omegaconf import OmegaConf
 
 from motorsweep import paths, tracking
+from motorsweep.record import FAILURE_TAG
 from motorsweep.tracking import (
-    FAILURE_TAG,
     PARENT_ENV,
     PARENT_FILE,
     PARENT_TAG,

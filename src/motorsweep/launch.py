@@ -31,18 +31,20 @@ def needs_submission(cfg: Mapping[str, Any]) -> tuple[bool, str]:
     are marked FAILED (`tracking.previous_runs`), exactly as the job itself would. The identity holds
     the device: one that finished on a GPU node is found by its job, not from a CPU-only head node."""
     from motorsweep import tracking
+    from motorsweep.config import typed, window_shortfall
     from motorsweep.data import DatasetError
     from motorsweep.models import min_window
     from motorsweep.train.job import prepare, run_name
 
-    name = run_name(dict(cfg))
-    smallest = min_window(cfg["model"])
-    if cfg.get("skip_unsupported_window") and cfg["window"] < smallest:
-        return False, f"{name}: not applicable ({cfg['model']['name']} needs window >= {smallest})"
-    if cfg.get("force"):
+    run = typed(dict(cfg))
+    name = run_name(run)
+    short = run.skip_unsupported_window and window_shortfall(run.model, run.window, min_window)
+    if short:
+        return False, f"{name}: not applicable ({short})"
+    if run.force:
         return True, f"{name}: force=true"
     try:
-        job = prepare(dict(cfg))
+        job = prepare(run)
     except (ValueError, DatasetError) as err:  # e.g. init_from's source not trained yet: the job says so
         return True, f"{name}: {err}"
     previous = tracking.previous_runs(job.experiment_id, job.config_hash)

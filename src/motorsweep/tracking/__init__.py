@@ -24,20 +24,6 @@ os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 # Two "View run ... at: http://..." lines per finished run against a server; the parent run names the sweep.
 os.environ.setdefault("MLFLOW_SUPPRESS_PRINTING_URL_TO_STDOUT", "true")
 
-from motorsweep.record import (  # noqa: E402
-    CONFIG_HASH_TAG,
-    DEVICE_TAG,
-    FAILURE_TAG,
-    HEARTBEAT_TAG,
-    HOST_TAG,
-    INIT_FROM_TAG,
-    KIND_TAG,
-    PID_TAG,
-    PRECISION_TAG,
-    SETTINGS_HASH_TAG,
-    SETTINGS_TAG,
-    SWEEP_TAG,
-)
 from motorsweep.tracking.runs import (  # noqa: E402
     KEY_PARAMS,
     STALE_AFTER_S,
@@ -75,10 +61,8 @@ from motorsweep.tracking.sweep import (  # noqa: E402
 )
 
 __all__ = [
-    "CONFIG_HASH_TAG", "DEVICE_TAG", "FAILURE_TAG", "HEARTBEAT_TAG", "HOST_TAG", "INIT_FROM_TAG",
-    "KEY_PARAMS", "KIND_TAG", "PARENT_ENV", "PARENT_FILE", "PARENT_TAG", "PID_TAG", "PRECISION_TAG",
-    "SETTINGS_HASH_TAG",
-    "SETTINGS_TAG", "STALE_AFTER_S", "STALE_REASON", "SWEEP_ENV", "SWEEP_TAG", "RunLogger", "SweepCallback",
+    "KEY_PARAMS", "PARENT_ENV", "PARENT_FILE", "PARENT_TAG",
+    "STALE_AFTER_S", "STALE_REASON", "SWEEP_ENV", "RunLogger", "SweepCallback",
     "configure", "current_sweep", "default_tags", "download", "ensure_experiment", "failure_summary",
     "flatten_config", "git_commit", "is_stale", "key_params", "load_model", "log_dataset_input",
     "log_torch_model", "mark_stale", "metric_history", "parent_run_id", "previous_runs", "register_best",

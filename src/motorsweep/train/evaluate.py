@@ -3,17 +3,23 @@
 Every model is scored on the same time steps: each experiment loses `margin` steps at both ends (half
 the largest window of the sweep) and keeps every `step`-th step in between. Middle-value models
 (FFNN, CNN) predict each scored step from the window centred on it; seq2seq models predict tiles of W
-steps that cover the experiment.
+steps that cover the experiment. A split's scores become the run's final metrics (`split_metrics`,
+named as `motorsweep.record` names them) and its npz artifacts (`write_split_arrays`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from motorsweep import metrics as M
+from motorsweep import record
+from motorsweep.config import EvalConfig
+from motorsweep.signals import INPUTS, SAMPLE_RATE_HZ, channel_index
 
 
 @dataclass
@@ -94,44 +100,42 @@ def model_out_channels(model: torch.nn.Module, probe: torch.Tensor) -> int:
 
 
 def evaluate_split(
-    model,
+    model: torch.nn.Module,
     experiments: list[np.ndarray],
     normaliser,
-    inputs: list[str],
-    targets: list[str],
+    cfg: EvalConfig,
+    *,
     window: int,
-    device,
-    margin: int = 100,
-    step: int = 1,
-    batch_size: int = 2048,
-    sc_window: int = 100,
-    sc_stride: int = 10,
-    example_steps: int | None = None,
+    targets: Sequence[str],
+    device: torch.device | str = "cpu",
+    inputs: Sequence[str] = INPUTS,
 ) -> SplitScores:
     """Metrics per target over all scored steps of `experiments` (raw (T, C) arrays in CHANNELS order).
 
-    normaliser maps channels to (-1, 1); predictions are de-normalised before scoring.
+    normaliser maps channels to (-1, 1); predictions are de-normalised before scoring. cfg: which steps
+    are scored (margin, step), the batch size, the SC-SMAPE windows (sc_window, sc_stride; scored only
+    with step 1) and how much of the first experiment the example keeps (figure_seconds).
     """
-    from motorsweep.signals import channel_index
-
+    inputs, targets = list(inputs), list(targets)
     in_idx, tgt_idx = channel_index(inputs), channel_index(targets)
+    example_steps = int(cfg.figure_seconds * SAMPLE_RATE_HZ)
     acc = {t: M.MetricAccumulator() for t in targets}
     sc_parts: dict[str, list] = {t: [] for t in targets}
     n_steps, example = 0, None
     for k, exp in enumerate(experiments):
-        steps = scored_steps(len(exp), margin, step)
+        steps = scored_steps(len(exp), cfg.margin, cfg.step)
         x = normaliser.transform(np.asarray(exp[:, in_idx], dtype=np.float32), inputs)
-        pred = normaliser.inverse(predict_experiment(model, x, window, steps, device, batch_size), targets)
+        pred = predict_experiment(model, x, window, steps, device, cfg.batch_size)
+        pred = normaliser.inverse(pred, targets)
         true = np.asarray(exp[steps][:, tgt_idx], dtype=np.float64)
         n_steps += len(steps)
         for j, t in enumerate(targets):
             acc[t].update(true[:, j], pred[:, j])
-            if step == 1 and len(steps) >= sc_window:
-                sc_parts[t].append(
-                    M.signal_complexity_pairs(true[:, j], pred[:, j], window=sc_window, stride=sc_stride)
-                )
+            if cfg.step == 1 and len(steps) >= cfg.sc_window:
+                pairs = M.signal_complexity_pairs(true[:, j], pred[:, j], cfg.sc_window, cfg.sc_stride)
+                sc_parts[t].append(pairs)
         if k == 0:
-            keep = len(steps) if example_steps is None else min(len(steps), example_steps)
+            keep = min(len(steps), example_steps)
             example = {
                 "steps": steps[:keep],
                 "true": true[:keep].astype(np.float32),
@@ -147,6 +151,45 @@ def evaluate_split(
     for t, (sc, smape) in sc_pairs.items():
         scores[t]["smape_top_sc"] = top_complexity_smape(sc, smape)
     return SplitScores(scores, n_steps, len(experiments), sc_pairs, example)
+
+
+def split_metrics(split: str, scores: SplitScores) -> dict[str, float]:
+    """A split's final metrics under their record names: `{split}/{target}/{metric}` for each target,
+    `{split}/mean/{metric}` (the mean over the targets, for a metric every target has) and
+    `{split}/n_steps`."""
+    out = {}
+    for target, values in scores.metrics.items():
+        for name, v in values.items():
+            out[record.score_name(split, target, name)] = float(v)
+    for name in record.SCORES:
+        vals = [values[name] for values in scores.metrics.values() if name in values]
+        if len(vals) == len(scores.metrics):
+            out[record.score_name(split, record.MEAN, name)] = float(np.mean(vals))
+    out[record.steps_name(split)] = float(scores.n_steps)
+    return out
+
+
+def write_split_arrays(split: str, scores: SplitScores, folder: Path) -> list[Path]:
+    """The split's SC-SMAPE pairs and its prediction example as npz files under `folder`, at their
+    artifact paths (`record.sc_smape_artifact`, `record.prediction_artifact`); returns the files written
+    (none for what the split does not have)."""
+    written = []
+    pairs = {}
+    for t, (sc, smape) in scores.sc_pairs.items():
+        pairs[f"{t}/sc"], pairs[f"{t}/smape"] = sc, smape
+    if pairs:
+        written.append(_savez(folder / record.sc_smape_artifact(split), pairs))
+    if scores.example is not None:
+        ex = scores.example
+        arrays = dict(steps=ex["steps"], true=ex["true"], pred=ex["pred"], targets=np.array(ex["targets"]))
+        written.append(_savez(folder / record.prediction_artifact(split), arrays))
+    return written
+
+
+def _savez(path: Path, arrays: dict[str, np.ndarray]) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **arrays)
+    return path
 
 
 def top_complexity_smape(sc: np.ndarray, smape: np.ndarray, quantile: float = 0.75) -> float:
