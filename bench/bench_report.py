@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from motorsweep import tracking
+from motorsweep import record, tracking
 from motorsweep.models import MODELS, min_window
 
 TARGETS = ("i_d", "i_q", "torque")
@@ -119,29 +119,29 @@ def fill(uri: str, n: int, tmp: Path) -> float:
         sweep = c["sweep"]
         if sweep not in parents:
             run = client.create_run(
-                exp, run_name=sweep, tags={"motorsweep.kind": "parent", "motorsweep.sweep": sweep}
+                exp, run_name=sweep, tags={record.KIND_TAG: record.PARENT_KIND, record.SWEEP_TAG: sweep}
             )
             parents[sweep] = run.info.run_id
         t = c["target"]
         tags = {
-            "motorsweep.model": c["model"],
-            "motorsweep.family": MODELS[c["model"]].family,
-            "motorsweep.window": str(c["window"]),
-            "motorsweep.loss": c.get("loss", "tv_mse"),
-            "motorsweep.dataset": c.get("dataset", "cpu"),
-            "motorsweep.target": t,
-            "motorsweep.seed": str(c["seed"]),
-            "motorsweep.mode": c.get("mode", "train"),
-            "motorsweep.sweep": sweep,
-            "motorsweep.config_hash": f"{rng.integers(1 << 62):016x}",
-            "motorsweep.host": "bench",
-            "motorsweep.version": "0",
-            "mlflow.parentRunId": parents[sweep],
+            record.MODEL_TAG: c["model"],
+            record.FAMILY_TAG: MODELS[c["model"]].family,
+            record.WINDOW_TAG: str(c["window"]),
+            record.LOSS_TAG: c.get("loss", "tv_mse"),
+            record.DATASET_TAG: c.get("dataset", "cpu"),
+            record.TARGET_TAG: t,
+            record.SEED_TAG: str(c["seed"]),
+            record.MODE_TAG: c.get("mode", "train"),
+            record.SWEEP_TAG: sweep,
+            record.CONFIG_HASH_TAG: f"{rng.integers(1 << 62):016x}",
+            record.HOST_TAG: "bench",
+            record.VERSION_TAG: "0",
+            tracking.PARENT_TAG: parents[sweep],
         }
         if c.get("init_from"):
-            tags["motorsweep.init_from"] = c["init_from"]
+            tags[record.INIT_FROM_TAG] = c["init_from"]
         if c.get("failure"):
-            tags["motorsweep.failure"] = c["failure"]
+            tags[record.FAILURE_TAG] = c["failure"]
         run = client.create_run(exp, run_name=f"{c['model']}-w{c['window']}-{t}-s{c['seed']}", tags=tags)
         rid = run.info.run_id
         now = int(time.time() * 1000)
@@ -149,11 +149,12 @@ def fill(uri: str, n: int, tmp: Path) -> float:
             Metric(k, float(rng.random()), now, e) for e in range(5) for k in ("train/loss", "val/loss")
         ]
         if "failure" not in c:
-            metrics.append(Metric("n_params", 618465.0, now, 0))
+            metrics.append(Metric(record.N_PARAMS, 618465.0, now, 0))
             for split in ("val", "test"):
                 for m in ("mae", "rmse", "smape", "r2"):
                     v = float(rng.random() * 10)
-                    metrics += [Metric(f"{split}/{t}/{m}", v, now, 0), Metric(f"{split}/mean/{m}", v, now, 0)]
+                    names = (record.score_name(split, t, m), record.score_name(split, record.MEAN, m))
+                    metrics += [Metric(name, v, now, 0) for name in names]
         params = [Param(f"group{i // 10}.key{i % 10}", f"value-{i}") for i in range(60)]
         client.log_batch(rid, metrics=metrics, params=params)
         if c["model"] == DIAG and "failure" not in c:  # what a real run stores; the figures read a few

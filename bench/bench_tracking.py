@@ -24,7 +24,7 @@ import urllib.request
 from pathlib import Path
 
 t0 = time.perf_counter()
-from motorsweep import tracking  # noqa: E402  (timed: part of every run's fixed cost)
+from motorsweep import record, tracking  # noqa: E402  (timed: part of every run's fixed cost)
 
 IMPORT_S = time.perf_counter() - t0
 
@@ -52,7 +52,7 @@ def bench_store(label: str, uri: str, repeats: int = 50) -> None:
     starts = []
     for i in range(10):
         t = time.perf_counter()
-        with tracking.RunLogger(exp_id, f"start-{i}", {"motorsweep.model": "lstm"}) as run:
+        with tracking.RunLogger(exp_id, f"start-{i}", {record.MODEL_TAG: "lstm"}) as run:
             run.log_params(params())
             starts.append(time.perf_counter() - t)
     print(f"tracking: create run + log 80 params {median_ms(starts)} ({label}, median of 10)")

@@ -87,7 +87,7 @@ def histories(args) -> list[dict]:
     import numpy as np
     from mlflow.tracking import MlflowClient
 
-    from motorsweep import paths, tracking
+    from motorsweep import paths, record, tracking
 
     tracking.configure(args.tracking_uri or paths.default_tracking_uri())
     client = MlflowClient()
@@ -96,12 +96,12 @@ def histories(args) -> list[dict]:
         if args.models and model not in args.models:
             continue
         where = (
-            f"tags.`motorsweep.model` = '{model}' and tags.`motorsweep.loss` = '{loss}'"
-            f" and tags.`motorsweep.dataset` = '{args.dataset}' and params.seed = '{args.seed}'"
-            " and tags.`motorsweep.mode` = 'train'"
+            f"tags.`{record.MODEL_TAG}` = '{model}' and tags.`{record.LOSS_TAG}` = '{loss}'"
+            f" and tags.`{record.DATASET_TAG}` = '{args.dataset}' and params.seed = '{args.seed}'"
+            f" and tags.`{record.MODE_TAG}` = 'train'"
         )
         if args.sweep:
-            where += f" and tags.`motorsweep.sweep` = '{args.sweep}'"
+            where += f" and tags.`{record.SWEEP_TAG}` = '{args.sweep}'"
         rows = tracking.runs_frame(args.experiment, filter_string=where)
         rows = [r for r in rows if r["status"] == "FINISHED"]
         if not rows:
@@ -119,7 +119,7 @@ def histories(args) -> list[dict]:
                 "steps": epochs * STEPS_PER_EPOCH,
                 "seconds": np.cumsum([times.get(int(e), np.nan) for e in epochs]),
                 "val": np.array([m.value for m in val]),
-                "stopped": run["tags"].get("motorsweep.stopped", ""),
+                "stopped": run["tags"].get(record.STOPPED_TAG, ""),
             }
         )
     return out
