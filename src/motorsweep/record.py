@@ -99,6 +99,7 @@ def prediction_artifact(split: str) -> str:
 
 
 def prediction_figure_artifact(split: str) -> str:
+    """The prediction figure (train/figures.py), drawn for the last split of `eval.splits`."""
     return f"eval/prediction_{split}.png"
 
 
