@@ -142,3 +142,14 @@ def test_claims_sweep_at_smoke_scale_end_to_end(home, store, tmp_path):
     html = (out / "index.html").read_text()
     assert html.index("The paper's claims") < html.index("Runs read")
     assert "C4" in (out / "claims.md").read_text() and r"\begin{table*}" in (out / "claims.tex").read_text()
+
+
+def test_the_report_counts_how_the_trained_runs_ended():
+    from types import SimpleNamespace as R
+
+    runs = [R(mode="train", stopped=s) for s in ("plateau", "epochs", "epochs", "early_stopping", "cap")]
+    runs.append(R(mode="evaluate", stopped=""))
+    note = C.stop_note(runs)
+    assert "5 trained runs" in note and "1 by early stopping" in note and "1 at a plateau" in note
+    assert "3 at the step cap while still improving" in note
+    assert C.stop_note([R(mode="evaluate", stopped="")]) is None

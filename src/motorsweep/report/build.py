@@ -240,8 +240,11 @@ def build_report(
         files += f.files
     seconds["figures"] = time.perf_counter() - t0
     scratch = claims_mod.claims_table([])  # collects what the claims' selection leaves out
-    claim_rows = claims_mod.claims(claims_mod.study_runs(recs), notes=scratch)
-    files += claims_mod.write_claims(claim_rows, out_dir, scratch.notes)[1]
+    study = claims_mod.study_runs(recs)
+    claim_rows = claims_mod.claims(study, notes=scratch)
+    stops = claims_mod.stop_note(study)
+    notes = [*scratch.notes, *([stops] if stops and claim_rows else [])]
+    files += claims_mod.write_claims(claim_rows, out_dir, notes)[1]
     report = Report(out_dir, tables, figures, out_dir / "index.md", files, seconds, claim_rows)
     files += [_index(selection, report, out_dir), _index_html(selection, report, out_dir)]
     return report

@@ -294,6 +294,19 @@ def study_runs(records: list[RunRecord]) -> list[RunRecord]:
     return mine or records
 
 
+def stop_note(records: list[RunRecord]) -> str | None:
+    """How the trained runs of the study ended (`motorsweep.stopped`), e.g. "48 trained runs: 14 at a
+    plateau, 34 at the step cap while still improving"; None when none trained."""
+    trained = [r for r in records if r.mode == "train" and r.stopped]
+    if not trained:
+        return None
+    capped = sum(r.stopped in CAPPED for r in trained)
+    plateau = sum(r.stopped == "plateau" for r in trained)
+    early = sum(r.stopped == "early_stopping" for r in trained)
+    return (f"How the {len(trained)} trained runs ended: {early} by early stopping, {plateau} at a plateau "
+            f"at the step cap, {capped} at the step cap while still improving (capped).")
+
+
 def comparable_runs(records: list[RunRecord], dataset: str | None, notes: Table) -> list[RunRecord]:
     """The runs both sides of every claim may come from: on simulation, one dataset and the runs trained
     and scored alike (the report's comparability rule: equal settings and `{split}/n_steps`); on the
