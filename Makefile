@@ -37,7 +37,7 @@ demo: install ## the main job at the small scale: tiny dataset, a sweep of all 1
 	$(PY) -m motorsweep.data generate dataset=tiny
 	$(PY) -m motorsweep.data info dataset=tiny
 	$(PY) -m motorsweep.data plot dataset=tiny
-	$(PY) -m motorsweep +sweep=demo $(ARGS)
+	$(PY) -m motorsweep sweep=demo $(ARGS)
 	$(PY) -m motorsweep.report --sweep demo
 
 test: install ## the default test suite (under 10 minutes on 2 cores)
@@ -87,7 +87,7 @@ ui: install ## MLflow UI on 127.0.0.1:5000 against the store under the root
 	  --default-artifact-root $${MOTORSWEEP_HOME:-$$PWD}/mlartifacts
 
 sweep: install ## run one sweep of the study: make sweep S=benchmarks|encdec|loss|demo [SCALE=paper] [ARGS=seed=0,1,2]
-	$(PY) -m motorsweep +sweep=$(S) $(SCALE_ARGS) $(ARGS)
+	$(PY) -m motorsweep sweep=$(S) $(SCALE_ARGS) $(ARGS)
 
 tables: install ## rebuild the paper's tables and figures from the MLflow runs into reports/
 	$(PY) -m motorsweep.report $(ARGS)
@@ -104,7 +104,7 @@ comma := ,
 STUDY_ARGS := $(if $(filter paper,$(SCALE)),scale=paper target=i_d$(comma)i_q$(comma)torque,)
 study: install ## the claims sweep (3 seeds, runs until their validation loss plateaus), then reports/claims.md; resumable [SCALE=paper]
 	@start=$$(date +%s); status=0; \
-	$(PY) -m motorsweep +sweep=claims $(STUDY_ARGS) $(ARGS) || status=$$?; \
+	$(PY) -m motorsweep sweep=claims $(STUDY_ARGS) $(ARGS) || status=$$?; \
 	$(PY) -m motorsweep.report --sweep claims || status=$$?; \
 	echo "study ($(SCALE) scale): $$(( $$(date +%s) - start )) s; rerun the same command to finish what failed or was cut short"; \
 	exit $$status

@@ -130,7 +130,7 @@ def main() -> None:
         for spec in args.jobs.split(","):
             key, window = spec.split(":")
             overrides = [
-                "+sweep=benchmarks",
+                "sweep=benchmarks",
                 f"model={key}",
                 f"window={window}",
                 "target=i_d",

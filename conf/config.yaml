@@ -8,6 +8,8 @@ defaults:
   - trainer: cpu
   - scale: null       # sweeps pick cpu; scale=paper for the paper's
   - _self_
+  - sweep: null       # a paper table or the claims study as one file: sweep=claims
+  - arm: null         # one side of a claims comparison (the claims sweep sweeps it)
 
 window: 100        # input length W; sweep with window=5,10,20 or window='range(5,205,5)'
 target: i_d        # i_d | i_q | torque | all (one multi-output model)

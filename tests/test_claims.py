@@ -88,7 +88,7 @@ def _independent(client: MlflowClient, exp_id: str, where: str, metric: str) -> 
 
 
 def test_claims_sweep_at_smoke_scale_end_to_end(home, store, tmp_path):
-    run_cli(["+sweep=claims", "scale=smoke", f"+arm={ARMS}", "seed=0,1", f"mlflow.tracking_uri={store}",
+    run_cli(["sweep=claims", "scale=smoke", f"arm={ARMS}", "seed=0,1", f"mlflow.tracking_uri={store}",
              *TINY], home, timeout=900)  # fmt: skip
     out = tmp_path / "reports"
     report = subprocess.run(

@@ -15,7 +15,7 @@ import pytest
 from conftest import REPO
 
 INTERNAL = re.compile(r"\bSPEC\b|\b[Ii]ssue #?\d+\b")
-USER_FACING = ["README.md", "Makefile", "docs", "src", "conf", "sweeps"]
+USER_FACING = ["README.md", "Makefile", "docs", "src", "conf"]
 
 
 def section_commands(readme: str, title: str) -> list[str]:
@@ -41,7 +41,7 @@ def test_quick_start_runs_as_written_in_a_fresh_shell(home, tmp_path):
     commands = section_commands((REPO / "README.md").read_text(), "Quick start")
     assert commands and all(c.startswith("python -m motorsweep") for c in commands)
     clone = tmp_path / "clone"
-    for name in ("src", "conf", "sweeps"):
+    for name in ("src", "conf"):
         shutil.copytree(REPO / name, clone / name, symlinks=True)
     for name in ("README.md", "pyproject.toml", "Makefile"):
         shutil.copy(REPO / name, clone / name)

@@ -325,10 +325,10 @@ def test_sweep_files_compose_and_command_line_overrides_win():
     config.register()
     with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
         for name in ("benchmarks", "encdec", "loss", "demo"):
-            cfg = compose("config", overrides=[f"+sweep={name}"], return_hydra_config=True)
+            cfg = compose("config", overrides=[f"sweep={name}"], return_hydra_config=True)
             assert cfg.sweep == name and cfg.hydra.mode.name == "MULTIRUN"
             assert set(cfg.hydra.sweeper.params) >= {"window", "target", "seed"}
-        cfg = compose("config", overrides=["+sweep=benchmarks", "dataset=sim", "trainer=paper"])
+        cfg = compose("config", overrides=["sweep=benchmarks", "dataset=sim", "trainer=paper"])
         assert cfg.dataset.name == "sim" and cfg.trainer.epochs == 100
 
 

@@ -80,7 +80,7 @@ def test_a_multirun_lists_every_bad_job_before_any_starts(tmp_path):
 
 
 def test_a_sweep_file_is_checked_job_by_job(tmp_path):
-    proc, _ = motorsweep(["+sweep=demo", "trainer.lr=0"], tmp_path)
+    proc, _ = motorsweep(["sweep=demo", "trainer.lr=0"], tmp_path)
     assert proc.returncode == 2 and len(error_lines(proc)) == 1  # one problem, shared by the 14 jobs
     assert "trainer.lr=0" in error_lines(proc)[0]
 

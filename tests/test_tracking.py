@@ -402,11 +402,11 @@ def test_sweep_parent_is_named_after_the_sweep_and_a_rerun_reuses_it(tmp_path, s
         callback.on_multirun_end(cfg)
         return parent_run_id(tmp_path / folder)
 
-    first = sweep("a", "demo", ["+sweep=demo"])
+    first = sweep("a", "demo", ["sweep=demo"])
     run = client.get_run(first)
     assert run.info.run_name == "sweep demo" and run.data.tags["motorsweep.sweep"] == "demo"
     # Run again (a new Hydra sweep folder, every job skipped): the same parent, not a new empty one.
-    assert sweep("b", "demo", ["+sweep=demo"]) == first
+    assert sweep("b", "demo", ["sweep=demo"]) == first
     assert client.get_run(first).data.tags["motorsweep.attempts"] == "2"
     # Other overrides are another sweep; without a sweep file its name is the command line's overrides.
     other = sweep("c", None, ["model=lstm", "window=5,10"])

@@ -51,6 +51,10 @@ def _hydra_message(exc: BaseException) -> str:
         group, name = m.group(1), m.group(2)
         options = sorted(p.stem for p in (paths.CONF_DIR / group).glob("*.yaml"))
         return f"{group}={name}: no such {group}; available: {', '.join(options)}"
+    m = re.search(r"Multiple values for (\S+)\. To override a value use 'override \S+: (\S+)'", text)
+    if m:  # `+group=NAME` for a group the defaults list already has (sweep: null, arm: null, ...)
+        group, name = m.group(1), m.group(2)
+        return f"+{group}={name}: {group} is in the defaults list, so it takes no '+': {group}={name}"
     m = re.match(r"Error merging override (\S+)", text)
     if m and cause:
         return f"{m.group(1)}: {cause.splitlines()[0]}"
@@ -90,7 +94,7 @@ def job_overrides(argv: list[str]) -> tuple[list[list[str]], bool]:
 
 
 def _is_group_override(line: str) -> bool:
-    """A config-group choice (model=..., +sweep=..., hydra/launcher=...) or a hydra.* setting: part of
+    """A config-group choice (model=..., sweep=..., hydra/launcher=...) or a hydra.* setting: part of
     what a job's configuration is composed from; anything else is a value set on the composed config."""
     key = line.split("=", 1)[0].lstrip("+~")
     return key.startswith("hydra") or ("." not in key and (paths.CONF_DIR / key.split("/")[0]).is_dir())
@@ -174,7 +178,7 @@ def preflight(argv: list[str]) -> list[str]:
     store_checked = False
     with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
         for overrides in jobs:
-            label = " ".join(o for o in overrides if "=" in o and not o.startswith(("hydra", "+sweep")))
+            label = " ".join(o for o in overrides if "=" in o and not o.startswith(("hydra", "sweep=")))
             groups = tuple(o for o in overrides if _is_group_override(o))
             values = [o for o in overrides if not _is_group_override(o)]
             try:

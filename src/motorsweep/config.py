@@ -97,7 +97,7 @@ class RunConfig:
     mode: str = "train"  # train | evaluate
     init_from: Optional[str] = None  # MLflow run id: start from (or, in evaluate mode, score) its weights
     force: bool = False  # rerun even when a finished run with the same configuration hash exists
-    sweep: Any = None  # name of the sweep file that set this run up (sweeps/NAME.yaml), if any
+    sweep: Any = None  # name of the sweep file that set this run up (conf/sweep/NAME.yaml), if any
     # The simulated dataset a scale trains on, for sweeps that fine-tune from it (init_from:
     # dataset:${finetune_source}); it shapes a run only through the init_from run it resolves to.
     finetune_source: Optional[str] = None

@@ -1,7 +1,7 @@
 # @package _global_
 # Table 3 and the SC-SMAPE figure: DiagBiRNN-Skip at W = 100 trained with mse and with tv_mse, per target.
-#   python -m motorsweep +sweep=loss                                    CPU scale
-#   python -m motorsweep +sweep=loss scale=paper          paper scale
+#   python -m motorsweep sweep=loss               CPU scale
+#   python -m motorsweep sweep=loss scale=paper   paper scale
 # The tv_mse runs are the same configurations as the encdec sweep's DiagBiRNN-Skip runs: when that sweep
 # ran first they are found finished and skipped.
 defaults:

@@ -1,9 +1,9 @@
 # @package _global_
 # Table 2, benchmark rows: the 8 benchmark networks over the paper's window sweep, one single-output
 # model per target (the paper's protocol); each model runs the windows it accepts (the CNNs need W >= 52).
-#   python -m motorsweep +sweep=benchmarks                              CPU scale (dataset cpu, trainer cpu)
-#   python -m motorsweep +sweep=benchmarks scale=paper    paper scale (a GPU machine)
-#   python -m motorsweep +sweep=benchmarks seed=0,1,2                   seeds as a sweep axis
+#   python -m motorsweep sweep=benchmarks               CPU scale (dataset cpu, trainer cpu)
+#   python -m motorsweep sweep=benchmarks scale=paper   paper scale (a GPU machine)
+#   python -m motorsweep sweep=benchmarks seed=0,1,2    seeds as a sweep axis
 defaults:
   - override /scale: cpu
   - override /loss: tv_mse

@@ -1,7 +1,7 @@
 # @package _global_
 # Table 2, encoder-decoder rows: the 6 variants at W = 100 (the paper fixes the window there), per target.
-#   python -m motorsweep +sweep=encdec                                  CPU scale
-#   python -m motorsweep +sweep=encdec scale=paper        paper scale
+#   python -m motorsweep sweep=encdec               CPU scale
+#   python -m motorsweep sweep=encdec scale=paper   paper scale
 defaults:
   - override /scale: cpu
   - override /loss: tv_mse

@@ -8,8 +8,8 @@
 # Within a seed the slowest arms come first, so the two parallel jobs finish together.
 # One multi-output model per arm and seed (target=all) at W = 100 keeps the study inside two hours on
 # two cores; `make study SCALE=paper` runs the paper's protocol (one model per target) instead.
-#   python -m motorsweep +sweep=claims                  study scale (scale=study)
-#   make study                                          the sweep, then the report with reports/claims.md
+#   python -m motorsweep sweep=claims   study scale (scale=study)
+#   make study                          the sweep, then the report with reports/claims.md
 defaults:
   - override /scale: study
 
@@ -22,4 +22,4 @@ hydra:
   sweeper:
     params:
       seed: 0,1,2
-      +arm: encdec_diag_birnn_skip,encdec_birnn_skip,encdec_deep,diag_mse,encdec_rnn_skip,encdec_skip,encdec_shallow,lstm_deep,cnn_deep,rnn_deep,ffnn_deep,lstm_shallow,cnn_shallow,rnn_shallow,ffnn_shallow,finetune_evaluate,finetune_train
+      arm: encdec_diag_birnn_skip,encdec_birnn_skip,encdec_deep,diag_mse,encdec_rnn_skip,encdec_skip,encdec_shallow,lstm_deep,cnn_deep,rnn_deep,ffnn_deep,lstm_shallow,cnn_shallow,rnn_shallow,ffnn_shallow,finetune_evaluate,finetune_train

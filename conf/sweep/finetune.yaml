@@ -3,9 +3,9 @@
 #   mode=evaluate  scored as it is on the sensor domain's test split ("simulated model"),
 #   mode=train     fine-tuned on the sensor fine-tune split, then scored on the same test split.
 # init_from=dataset:cpu picks, per target and seed, the newest finished run of the same model, window,
-# loss, target and seed on the cpu dataset: run +sweep=loss (or +sweep=encdec) first.
-#   python -m motorsweep +sweep=finetune                                 CPU scale
-#   python -m motorsweep +sweep=finetune init_from=dataset:sim           paper scale (source trained on sim)
+# loss, target and seed on the cpu dataset: run sweep=loss (or sweep=encdec) first.
+#   python -m motorsweep sweep=finetune                         CPU scale
+#   python -m motorsweep sweep=finetune init_from=dataset:sim   paper scale (source trained on sim)
 defaults:
   - override /dataset: sensor
   - override /trainer: finetune
