@@ -81,10 +81,11 @@ data: install ## generate a dataset: make data D=cpu (default tiny)
 plot: install ## Figure 1 of a dataset: make plot D=tiny
 	$(PY) -m motorsweep.data plot dataset=$(or $(D),tiny) $(ARGS)
 
+# the store and artifact folder under the root, as motorsweep.paths names them
 ui: install ## MLflow UI on 127.0.0.1:5000 against the store under the root
 	$(VENV)/bin/mlflow ui --host 127.0.0.1 --port 5000 \
-	  --backend-store-uri sqlite:///$${MOTORSWEEP_HOME:-$$PWD}/mlflow.db \
-	  --default-artifact-root $${MOTORSWEEP_HOME:-$$PWD}/mlartifacts
+	  --backend-store-uri "$$($(PY) -c 'from motorsweep import paths; print(paths.default_tracking_uri())')" \
+	  --default-artifact-root "$$($(PY) -c 'from motorsweep import paths; print(paths.artifacts_dir())')"
 
 sweep: install ## run one sweep of the study: make sweep S=benchmarks|encdec|loss|demo [SCALE=paper] [ARGS=seed=0,1,2]
 	$(PY) -m motorsweep sweep=$(S) $(SCALE_ARGS) $(ARGS)

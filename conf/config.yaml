@@ -6,6 +6,7 @@ defaults:
   - loss: tv_mse
   - dataset: cpu
   - trainer: cpu
+  - paths: default
   - scale: null       # sweeps pick cpu; scale=paper for the paper's
   - _self_
   - sweep: null       # a paper table or the claims study as one file: sweep=claims
@@ -27,9 +28,9 @@ hydra:
     name: motorsweep
     chdir: false
   run:
-    dir: ${oc.env:MOTORSWEEP_HOME,.}/outputs/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
+    dir: ${paths.root}/outputs/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
   sweep:
-    dir: ${oc.env:MOTORSWEEP_HOME,.}/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
+    dir: ${paths.root}/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
     subdir: ${hydra.job.num}
   callbacks:
     mlflow_sweep:

@@ -1,6 +1,7 @@
 # Primary config of the data CLI: python -m motorsweep.data {generate,plot,info} dataset=NAME [overrides]
 defaults:
   - dataset: tiny
+  - paths: default
   - override hydra/job_logging: stdout   # console only: no log file
   - _self_
 
@@ -15,5 +16,5 @@ hydra:
     name: data
     chdir: false
   run:
-    dir: ${oc.env:MOTORSWEEP_HOME,.}/outputs/data   # Hydra insists on a run folder; nothing is written in it
+    dir: ${paths.root}/outputs/data   # Hydra insists on a run folder; nothing is written in it
   output_subdir: null          # no .hydra/ folder per call

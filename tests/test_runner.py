@@ -332,6 +332,18 @@ def test_sweep_files_compose_and_command_line_overrides_win():
         assert cfg.dataset.name == "sim" and cfg.trainer.epochs == 100
 
 
+def test_the_output_root_is_one_node_that_shapes_no_result(tmp_path, monkeypatch):
+    monkeypatch.setenv("MOTORSWEEP_HOME", str(tmp_path))
+    config.register()
+    with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
+        cfg = compose("config", return_hydra_config=True)
+        plain = config.resolved(compose("config"))
+    assert cfg.paths.root == str(paths.home()) == str(tmp_path)
+    assert str(cfg.hydra.run.dir).startswith(f"{tmp_path}/outputs/")
+    assert str(cfg.hydra.sweep.dir).startswith(f"{tmp_path}/multirun/")
+    assert config.config_hash(plain) == config.config_hash({**plain, "paths": {"root": "/elsewhere"}})
+
+
 def test_a_window_the_model_does_not_accept_is_not_applicable_in_a_sweep(home, store):
     from motorsweep.train.job import run_job
 

@@ -97,6 +97,7 @@ class RunConfig:
     mode: str = "train"  # train | evaluate
     init_from: Optional[str] = None  # MLflow run id: start from (or, in evaluate mode, score) its weights
     force: bool = False  # rerun even when a finished run with the same configuration hash exists
+    paths: Any = None  # conf/paths: the output root (motorsweep.paths.home()); shapes no result
     sweep: Any = None  # name of the sweep file that set this run up (conf/sweep/NAME.yaml), if any
     # The simulated dataset a scale trains on, for sweeps that fine-tune from it (init_from:
     # dataset:${finetune_source}); it shapes a run only through the init_from run it resolves to.
@@ -325,6 +326,7 @@ _UNSHAPING = (
     "mlflow",
     "force",
     "sweep",
+    "paths",
     "finetune_source",
     "trainer.device",
     "trainer.num_workers",
