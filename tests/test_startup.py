@@ -54,6 +54,7 @@ CASES = [
     (["dataset.n_experiments=0"], ["dataset.n_experiments=0", "at least 1"]),
     (["model=nope"], ["model=nope", "available:", "encdec_diag_birnn_skip"]),
     (["loss=l1"], ["loss=l1", "mse, tv_mse"]),
+    (["+sweep=demo"], ["+sweep=demo", "takes no '+': sweep=demo"]),
     (["mlflow.tracking_uri=http://127.0.0.1:9"], ["http://127.0.0.1:9", "does not answer"]),
 ]
 
