@@ -11,6 +11,7 @@ defaults:
   - _self_
   - sweep: null       # a paper table or the claims study as one file: sweep=claims
   - arm: null         # one side of a claims comparison (the claims sweep sweeps it)
+  - optional local: default   # this machine's settings, git-ignored (conf/local/default.yaml.example)
 
 window: 100        # input length W; sweep with window=5,10,20 or window='range(5,205,5)'
 target: i_d        # i_d | i_q | torque | all (one multi-output model)

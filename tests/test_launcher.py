@@ -5,10 +5,12 @@ The same code runs against a real SLURM in tests/test_cluster.py (`make test-clu
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 from mlflow import MlflowClient
@@ -93,3 +95,31 @@ def test_squeue_lines_become_submitit_job_states():
     assert not watcher.is_done("12_1", mode="cache")
     watcher.register_job("13")
     assert watcher.is_done("13", mode="cache")
+
+
+def test_site_files_in_conf_local_set_the_slurm_presets_and_every_run(tmp_path, monkeypatch):
+    # a copy of conf/ without this checkout's own site files, then the documented examples put in place
+    conf = tmp_path / "conf"
+    shutil.copytree(paths.CONF_DIR, conf, ignore=lambda folder, names: [
+        n for n in names if Path(folder).name == "local" and n.endswith(".yaml")])
+    monkeypatch.setenv("MOTORSWEEP_SLURM_PARTITION", "from-env")
+    monkeypatch.setenv("MOTORSWEEP_SLURM_TIME_MIN", "30")
+    config.register()
+
+    def composed(launcher: str | None = None):
+        with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+            if launcher is None:
+                return compose("config")
+            return compose("config", overrides=[f"hydra/launcher={launcher}"], return_hydra_config=True)
+
+    assert composed("slurm").hydra.launcher.partition == "from-env"
+    without_site = config.config_hash(config.resolved(composed()))
+    for name in ("default", "slurm"):
+        shutil.copy(conf / "local" / f"{name}.yaml.example", conf / "local" / f"{name}.yaml")
+    slurm, cpu = composed("slurm").hydra.launcher, composed("slurm_cpu").hydra.launcher
+    assert (slurm.partition, slurm.account, list(slurm.setup)) == ("gpu", "myproj", ["module load cuda/12.4"])
+    assert slurm.timeout_min == 30  # what the site file leaves alone still comes from the environment
+    assert (cpu.partition, cpu.account, cpu.gpus_per_node, cpu.timeout_min) == ("gpu", "myproj", None, 30)
+    site = composed()  # default.yaml: every run, whatever the launcher
+    assert site.mlflow.tracking_uri == "http://tracking-host:5000"
+    assert config.config_hash(config.resolved(site)) == without_site  # the same runs as without it

@@ -1,7 +1,8 @@
 # A SLURM cluster: `python -m motorsweep -m hydra/launcher=slurm mlflow.tracking_uri=http://HOST:5000 ...`
 # One SLURM job per configuration (a job array), all logging to one MLflow tracking server (a SQLite
 # file on a network disk does not take concurrent writers well). Jobs whose configuration already has a
-# finished run are not submitted. Site values come from the environment, so no tracked file is edited:
+# finished run are not submitted. Site values come from conf/local/slurm.yaml (git-ignored: copy
+# conf/local/slurm.yaml.example; its values win) or from the environment, so no tracked file is edited:
 #   MOTORSWEEP_SLURM_PARTITION, _ACCOUNT, _QOS   (unset: the cluster's defaults)
 #   MOTORSWEEP_SLURM_TIME_MIN (240), _GPUS (1 per job), _CPUS (8 per task), _MEM_GB (32; null: no --mem)
 #   MOTORSWEEP_SLURM_PARALLEL (16 jobs of the array at once)
@@ -10,6 +11,7 @@
 defaults:
   - submitit_slurm
   - _self_
+  - optional /local@_here_: slurm   # this cluster's values, git-ignored (conf/local/slurm.yaml.example)
 _target_: hydra_plugins.motorsweep_launcher.launcher.MotorsweepSlurmLauncher
 partition: ${oc.env:MOTORSWEEP_SLURM_PARTITION,null}
 account: ${oc.env:MOTORSWEEP_SLURM_ACCOUNT,null}

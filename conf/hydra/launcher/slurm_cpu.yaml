@@ -1,5 +1,7 @@
 # A SLURM partition without GPUs (the CPU scale of the study, or CPU-only clusters): as `slurm`, with
 # no GPU, 4 CPUs and 8 GB per job and 1 h by default (the same MOTORSWEEP_SLURM_* variables override).
+# The site file conf/local/slurm.yaml comes with `slurm`, so these four sizes are set after it; a CPU
+# partition of its own goes on the command line: hydra.launcher.partition=cpu.
 defaults:
   - slurm
   - _self_
