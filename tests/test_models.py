@@ -133,11 +133,17 @@ def test_cnn_flatten_follows_the_window():
 # ---- configuration ---------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("key", PUBLISHED)
-def test_yaml_mirrors_the_dataclass(key):
-    cfg = OmegaConf.load(paths.CONF_DIR / "model" / f"{key}.yaml")
-    assert cfg.name == key
-    assert cfg == default_config(key)
+def test_default_config_is_what_hydra_composes_from_the_model_files():
+    from hydra import compose, initialize_config_dir
+
+    from motorsweep import config
+
+    config.register()
+    with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
+        for key in PUBLISHED:
+            composed = OmegaConf.to_container(compose("config", overrides=[f"model={key}"]).model)
+            assert composed["name"] == key
+            assert list(composed.items()) == list(OmegaConf.to_container(default_config(key)).items()), key
 
 
 def test_families_and_labels():

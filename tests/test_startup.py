@@ -140,10 +140,10 @@ def test_model_and_loss_yaml_files_list_every_key_of_their_dataclass():
 
     from motorsweep import paths
     from motorsweep.losses import loss_config
-    from motorsweep.models import MODELS, model_config
+    from motorsweep.models import MODELS, default_config, model_config
 
-    for key in MODELS:
-        yaml = OmegaConf.to_container(OmegaConf.load(paths.CONF_DIR / "model" / f"{key}.yaml"))
+    for key in MODELS:  # a model file with the family file it starts from (what Hydra composes)
+        yaml = OmegaConf.to_container(default_config(key))
         assert set(yaml) == {f.name for f in dataclasses.fields(model_config(yaml))}, key
     for file in (paths.CONF_DIR / "loss").glob("*.yaml"):
         yaml = OmegaConf.to_container(OmegaConf.load(file))

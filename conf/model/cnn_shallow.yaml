@@ -1,5 +1,5 @@
-# Shallow CNN (docs/reference.md §5, family cnn).
-# Mirrors CNNConfig in src/motorsweep/models/registry.py (same keys and defaults).
+# Shallow CNN (docs/reference.md §5) and the cnn family's defaults: cnn_deep starts from this file
+# and changes what it lists. CNNConfig (models/registry.py) types the keys.
 name: cnn_shallow
 channels: [64, 128, 256]
 kernels: [10, 7, 5]

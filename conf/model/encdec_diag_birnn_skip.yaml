@@ -1,12 +1,10 @@
-# DiagBiRNN-Skip (docs/reference.md §5, family encdec).
-# Mirrors EncDecDiagBiRNNSkipConfig in src/motorsweep/models/registry.py (same keys and defaults).
+# DiagBiRNN-Skip (docs/reference.md §5): Shallow EncDec + the diagonal bidirectional RNN (a weight
+# per channel, not a matrix) on each skip connection.
+defaults:
+  - encdec_shallow
+  - _self_
+
 name: encdec_diag_birnn_skip
-channels: [32, 64, 128, 256]
-kernels: [10, 7, 5, 3]
-strides: [1, 1, 1, 1]
 skip: recurrent
 recurrence: diag
 bidirectional: true
-diag_shared: true
-diag_u_std: 0.01
-diag_impl: fast

@@ -1,5 +1,5 @@
-# Shallow EncDec (docs/reference.md §5, family encdec).
-# Mirrors EncDecConfig in src/motorsweep/models/registry.py (same keys and defaults).
+# Shallow EncDec (docs/reference.md §5) and the encdec family's defaults: the other five encdec_*
+# models start from this file and change what they list. EncDecConfig (models/registry.py) types the keys.
 name: encdec_shallow
 channels: [32, 64, 128, 256]
 kernels: [10, 7, 5, 3]

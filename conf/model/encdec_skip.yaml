@@ -1,12 +1,7 @@
-# Skip (docs/reference.md §5, family encdec).
-# Mirrors EncDecSkipConfig in src/motorsweep/models/registry.py (same keys and defaults).
+# Skip (docs/reference.md §5): Shallow EncDec + plain skip connections from encoder to decoder.
+defaults:
+  - encdec_shallow
+  - _self_
+
 name: encdec_skip
-channels: [32, 64, 128, 256]
-kernels: [10, 7, 5, 3]
-strides: [1, 1, 1, 1]
 skip: plain
-recurrence: rnn
-bidirectional: false
-diag_shared: true
-diag_u_std: 0.01
-diag_impl: fast

@@ -1,6 +1,7 @@
-# Deep Feed-Forward (docs/reference.md §5, family ffnn).
-# Mirrors FFNNDeepConfig in src/motorsweep/models/registry.py (same keys and defaults).
+# Deep Feed-Forward (docs/reference.md §5): Shallow Feed-Forward + a fourth hidden layer.
+defaults:
+  - ffnn_shallow
+  - _self_
+
 name: ffnn_deep
 hidden: [1024, 512, 256, 128]
-dropout: 0.5
-dropout_after: [1]

@@ -1,5 +1,5 @@
-# Shallow LSTM (docs/reference.md §5, family lstm).
-# Mirrors LSTMConfig in src/motorsweep/models/registry.py (same keys and defaults).
+# Shallow LSTM (docs/reference.md §5) and the lstm family's defaults: lstm_deep starts from this
+# file and changes what it lists. LSTMConfig (models/registry.py) types the keys.
 name: lstm_shallow
 hidden_size: 32
 num_layers: 1

@@ -1,8 +1,7 @@
-# Deep RNN (docs/reference.md §5, family rnn).
-# Mirrors RNNDeepConfig in src/motorsweep/models/registry.py (same keys and defaults).
+# Deep RNN (docs/reference.md §5): Shallow RNN + a second recurrent layer.
+defaults:
+  - rnn_shallow
+  - _self_
+
 name: rnn_deep
-hidden_size: 32
 num_layers: 2
-nonlinearity: relu
-head: [256]
-dropout: 0.0

@@ -1,5 +1,5 @@
-# Shallow RNN (docs/reference.md §5, family rnn).
-# Mirrors RNNConfig in src/motorsweep/models/registry.py (same keys and defaults).
+# Shallow RNN (docs/reference.md §5) and the rnn family's defaults: rnn_deep starts from this file
+# and changes what it lists. RNNConfig (models/registry.py) types the keys.
 name: rnn_shallow
 hidden_size: 32
 num_layers: 1

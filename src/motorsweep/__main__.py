@@ -100,7 +100,7 @@ def _is_group_override(line: str) -> bool:
     return key.startswith("hydra") or ("." not in key and (paths.CONF_DIR / key.split("/")[0]).is_dir())
 
 
-# Groups whose YAML files list every key their dataclass has (a test checks it): a key added to them
+# Groups whose composed YAML lists every key their dataclass has (a test checks it): a key added to them
 # with `+` is a misspelling. dataset is open (its sim: node takes simulator keys with `+`).
 CLOSED_GROUPS = ("model", "loss")
 _ABSENT = object()

@@ -1,21 +1,25 @@
 """The model registry: the one place that maps a model key to its config, family, label and builder.
 
 `build_model(model_cfg, window, in_channels, out_channels)` builds any of the 14 models (docs/reference.md §5)
-from a mapping such as `conf/model/<key>.yaml`: `name: <key>` plus that model's hyperparameters. Each key
-has a dataclass holding its defaults (the yaml files mirror them); the mapping is merged onto it with
-OmegaConf structured configs, so a misspelt key or a wrong type fails here, naming the key.
+from a mapping such as `conf/model/<key>.yaml`: `name: <key>` plus that model's hyperparameters. The YAML
+files are the one source of the defaults (each variant lists only what it changes from its family's
+shallow model); a dataclass per family types them, so a misspelt key or a wrong type fails here, naming
+the key, and keys a mapping leaves out come from the model's file.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 from torch import nn
+
+from motorsweep import paths
 
 from .cnn import ConvNet, min_conv_window
 from .encdec import RECURRENCES, SKIPS, EncoderDecoder
@@ -31,10 +35,6 @@ class WindowTooSmallError(ModelConfigError):
     """The window is shorter than the smallest one the model accepts."""
 
 
-def _list(*values: int):
-    return field(default_factory=lambda: list(values))
-
-
 def _check_lengths(cfg: Any, *names: str) -> None:
     sizes = {n: len(getattr(cfg, n)) for n in names}
     if len(set(sizes.values())) != 1 or 0 in sizes.values():
@@ -43,31 +43,25 @@ def _check_lengths(cfg: Any, *names: str) -> None:
         )
 
 
-# ---- per-family configs (defaults = the shallow paper model) and per-key defaults -------------------------
+# ---- one typed config per family; the values are in conf/model/<key>.yaml -------------------------------
 
 
 @dataclass
 class FFNNConfig:
-    name: str = "ffnn_shallow"
-    hidden: list[int] = _list(1024, 512, 256)  # units per hidden layer
-    dropout: float = 0.5
-    dropout_after: list[int] = _list(1)  # 0-based hidden layers followed by dropout
-
-
-@dataclass
-class FFNNDeepConfig(FFNNConfig):
-    name: str = "ffnn_deep"
-    hidden: list[int] = _list(1024, 512, 256, 128)
+    name: str
+    hidden: list[int]  # units per hidden layer
+    dropout: float
+    dropout_after: list[int]  # 0-based hidden layers followed by dropout
 
 
 @dataclass
 class RNNConfig:
-    name: str = "rnn_shallow"
-    hidden_size: int = 32
-    num_layers: int = 1
-    nonlinearity: str = "relu"  # nn.RNN's: relu or tanh
-    head: list[int] = _list(256)  # per-step hidden layers after the recurrence
-    dropout: float = 0.0  # between stacked recurrent layers
+    name: str
+    hidden_size: int
+    num_layers: int
+    nonlinearity: str  # nn.RNN's: relu or tanh
+    head: list[int]  # per-step hidden layers after the recurrence
+    dropout: float  # between stacked recurrent layers
 
     def __post_init__(self):
         if self.nonlinearity not in ("relu", "tanh"):
@@ -77,59 +71,39 @@ class RNNConfig:
 
 
 @dataclass
-class RNNDeepConfig(RNNConfig):
-    name: str = "rnn_deep"
-    num_layers: int = 2
-
-
-@dataclass
 class LSTMConfig:
-    name: str = "lstm_shallow"
-    hidden_size: int = 32
-    num_layers: int = 1
-    head: list[int] = _list(256)
-    dropout: float = 0.0
-
-
-@dataclass
-class LSTMDeepConfig(LSTMConfig):
-    name: str = "lstm_deep"
-    num_layers: int = 2
+    name: str
+    hidden_size: int
+    num_layers: int
+    head: list[int]
+    dropout: float
 
 
 @dataclass
 class CNNConfig:
-    name: str = "cnn_shallow"
-    channels: list[int] = _list(64, 128, 256)
-    kernels: list[int] = _list(10, 7, 5)
-    strides: list[int] = _list(3, 2, 1)
-    head: list[int] = _list(128)  # hidden layers after the flatten
-    dropout: float = 0.0  # after each head layer
+    name: str
+    channels: list[int]
+    kernels: list[int]
+    strides: list[int]
+    head: list[int]  # hidden layers after the flatten
+    dropout: float  # after each head layer
 
     def __post_init__(self):
         _check_lengths(self, "channels", "kernels", "strides")
 
 
 @dataclass
-class CNNDeepConfig(CNNConfig):
-    name: str = "cnn_deep"
-    channels: list[int] = _list(64, 128, 256, 256)
-    kernels: list[int] = _list(10, 7, 5, 3)
-    strides: list[int] = _list(3, 2, 1, 1)
-
-
-@dataclass
 class EncDecConfig:
-    name: str = "encdec_shallow"
-    channels: list[int] = _list(32, 64, 128, 256)  # encoder; the decoder mirrors it
-    kernels: list[int] = _list(10, 7, 5, 3)
-    strides: list[int] = _list(1, 1, 1, 1)
-    skip: str = "none"  # none | plain | recurrent
-    recurrence: str = "rnn"  # with skip=recurrent: rnn (nn.RNN, tanh) | diag (diagonal, bidirectional)
-    bidirectional: bool = False
-    diag_shared: bool = True  # diag: one (w, u, b) for both directions (the published count)
-    diag_u_std: float = 0.01  # diag: u ~ N(0, diag_u_std^2) at init
-    diag_impl: str = "fast"  # diag: fast | reference (step by step, for tests and the bench)
+    name: str
+    channels: list[int]  # encoder; the decoder mirrors it
+    kernels: list[int]
+    strides: list[int]
+    skip: str  # none | plain | recurrent
+    recurrence: str  # with skip=recurrent: rnn (nn.RNN, tanh) | diag (diagonal, bidirectional)
+    bidirectional: bool
+    diag_shared: bool  # diag: one (w, u, b) for both directions (the published count)
+    diag_u_std: float  # diag: u ~ N(0, diag_u_std^2) at init
+    diag_impl: str  # diag: fast | reference (step by step, for tests and the bench)
 
     def __post_init__(self):
         _check_lengths(self, "channels", "kernels", "strides")
@@ -144,41 +118,6 @@ class EncDecConfig:
                 )
         if self.skip == "recurrent" and self.recurrence == "diag" and not self.bidirectional:
             raise ModelConfigError(f"{self.name}: the diagonal recurrence is bidirectional only")
-
-
-@dataclass
-class EncDecDeepConfig(EncDecConfig):
-    name: str = "encdec_deep"
-    channels: list[int] = _list(32, 64, 128, 256, 512)
-    kernels: list[int] = _list(10, 7, 5, 3, 3)
-    strides: list[int] = _list(1, 1, 1, 1, 1)
-
-
-@dataclass
-class EncDecSkipConfig(EncDecConfig):
-    name: str = "encdec_skip"
-    skip: str = "plain"
-
-
-@dataclass
-class EncDecRNNSkipConfig(EncDecConfig):
-    name: str = "encdec_rnn_skip"
-    skip: str = "recurrent"
-
-
-@dataclass
-class EncDecBiRNNSkipConfig(EncDecConfig):
-    name: str = "encdec_birnn_skip"
-    skip: str = "recurrent"
-    bidirectional: bool = True
-
-
-@dataclass
-class EncDecDiagBiRNNSkipConfig(EncDecConfig):
-    name: str = "encdec_diag_birnn_skip"
-    skip: str = "recurrent"
-    recurrence: str = "diag"
-    bidirectional: bool = True
 
 
 # ---- builders: (typed config, window, in_channels, out_channels) -> module ---------------------------------
@@ -220,30 +159,38 @@ class ModelEntry:
     key: str
     label: str  # for the report's tables
     family: str  # ffnn | rnn | lstm | cnn | encdec
-    config: type
+    config: type  # the family's typed config
     build: Callable[[Any, int, int, int], nn.Module]
     min_window: Callable[[Any], int]
 
 
-_ENTRIES = [
-    ModelEntry("ffnn_shallow", "Shallow Feed-Forward", "ffnn", FFNNConfig, _ffnn, _any_window),
-    ModelEntry("ffnn_deep", "Deep Feed-Forward", "ffnn", FFNNDeepConfig, _ffnn, _any_window),
-    ModelEntry("rnn_shallow", "Shallow RNN", "rnn", RNNConfig, _rnn, _any_window),
-    ModelEntry("rnn_deep", "Deep RNN", "rnn", RNNDeepConfig, _rnn, _any_window),
-    ModelEntry("lstm_shallow", "Shallow LSTM", "lstm", LSTMConfig, _lstm, _any_window),
-    ModelEntry("lstm_deep", "Deep LSTM", "lstm", LSTMDeepConfig, _lstm, _any_window),
-    ModelEntry("cnn_shallow", "Shallow CNN", "cnn", CNNConfig, _cnn, _conv_window),
-    ModelEntry("cnn_deep", "Deep CNN", "cnn", CNNDeepConfig, _cnn, _conv_window),
-    ModelEntry("encdec_shallow", "Shallow EncDec", "encdec", EncDecConfig, _encdec, _conv_window),
-    ModelEntry("encdec_deep", "Deep EncDec", "encdec", EncDecDeepConfig, _encdec, _conv_window),
-    ModelEntry("encdec_skip", "Skip", "encdec", EncDecSkipConfig, _encdec, _conv_window),
-    ModelEntry("encdec_rnn_skip", "RNN-Skip", "encdec", EncDecRNNSkipConfig, _encdec, _conv_window),
-    ModelEntry("encdec_birnn_skip", "BiRNN-Skip", "encdec", EncDecBiRNNSkipConfig, _encdec, _conv_window),
-    ModelEntry(
-        "encdec_diag_birnn_skip", "DiagBiRNN-Skip", "encdec", EncDecDiagBiRNNSkipConfig, _encdec, _conv_window
-    ),
+# family -> (typed config, builder, smallest window); a model's hyperparameters are in its YAML file
+_FAMILIES = {
+    "ffnn": (FFNNConfig, _ffnn, _any_window),
+    "rnn": (RNNConfig, _rnn, _any_window),
+    "lstm": (LSTMConfig, _lstm, _any_window),
+    "cnn": (CNNConfig, _cnn, _conv_window),
+    "encdec": (EncDecConfig, _encdec, _conv_window),
+}
+_MODELS = [  # (key, family, label), in the paper's order
+    ("ffnn_shallow", "ffnn", "Shallow Feed-Forward"),
+    ("ffnn_deep", "ffnn", "Deep Feed-Forward"),
+    ("rnn_shallow", "rnn", "Shallow RNN"),
+    ("rnn_deep", "rnn", "Deep RNN"),
+    ("lstm_shallow", "lstm", "Shallow LSTM"),
+    ("lstm_deep", "lstm", "Deep LSTM"),
+    ("cnn_shallow", "cnn", "Shallow CNN"),
+    ("cnn_deep", "cnn", "Deep CNN"),
+    ("encdec_shallow", "encdec", "Shallow EncDec"),
+    ("encdec_deep", "encdec", "Deep EncDec"),
+    ("encdec_skip", "encdec", "Skip"),
+    ("encdec_rnn_skip", "encdec", "RNN-Skip"),
+    ("encdec_birnn_skip", "encdec", "BiRNN-Skip"),
+    ("encdec_diag_birnn_skip", "encdec", "DiagBiRNN-Skip"),
 ]
-MODELS: dict[str, ModelEntry] = {e.key: e for e in _ENTRIES}
+MODELS: dict[str, ModelEntry] = {
+    key: ModelEntry(key, label, fam, *_FAMILIES[fam]) for key, fam, label in _MODELS
+}
 
 
 def _entry(key: str) -> ModelEntry:
@@ -263,12 +210,27 @@ def label(key: str) -> str:
 
 
 def default_config(key: str) -> DictConfig:
-    """The defaults of model `key` as a DictConfig (what `conf/model/<key>.yaml` holds)."""
-    return OmegaConf.structured(_entry(key).config)
+    """The defaults of model `key` as a DictConfig: what Hydra composes for `model=<key>`."""
+    return OmegaConf.create(_defaults(_entry(key).key))
+
+
+@functools.cache
+def _defaults(key: str) -> dict:
+    """conf/model/<key>.yaml over the file its defaults list names (`[<family's shallow model>, _self_]`,
+    the one form the model files use), as a plain dict."""
+    node = OmegaConf.to_container(OmegaConf.load(paths.CONF_DIR / "model" / f"{key}.yaml"))
+    *bases, last = node.pop("defaults", ["_self_"])
+    if last != "_self_" or any(not isinstance(b, str) or b == "_self_" for b in bases):
+        raise ModelConfigError(f"conf/model/{key}.yaml: its defaults list must name base files, _self_ last")
+    merged: dict = {}
+    for base in bases:
+        merged.update(_defaults(base))
+    return {**merged, **node}
 
 
 def model_config(model_cfg: Mapping | DictConfig) -> Any:
-    """Validate a model mapping against its key's dataclass; returns the typed dataclass instance.
+    """Validate a model mapping against its family's dataclass, the keys it leaves out taken from the
+    model's defaults (`default_config`); returns the typed dataclass instance.
 
     Raises ModelConfigError naming an unknown model (listing the available ones), an unknown key, a value
     of the wrong type, or a bad value.
@@ -279,7 +241,7 @@ def model_config(model_cfg: Mapping | DictConfig) -> Any:
         raise ModelConfigError(f"model config has no 'name'; available: {', '.join(MODELS)}")
     entry = _entry(key)
     try:
-        merged = OmegaConf.merge(OmegaConf.structured(entry.config), cfg)
+        merged = OmegaConf.merge(OmegaConf.structured(entry.config), _defaults(key), cfg)
         return OmegaConf.to_object(merged)
     except OmegaConfBaseException as e:
         allowed = ", ".join(f.name for f in dataclasses.fields(entry.config))
