@@ -1,58 +1,16 @@
-"""The sensor-domain surrogate (``kind: sensor``, docs/reference.md §3): a stand-in for the paper's 1207 s
-of recordings of a real 4 kW motor.
+"""The sensor-domain surrogate (``kind: sensor``): a stand-in for the paper's 1207 s of recordings of a
+real 4 kW motor, made by the simulator with a mismatched plant and a test bench's measurement chain.
 
-What it is, in the order the numbers are made:
-
-**The plant** (acts inside the simulation; motorsweep.sim's optional hooks):
-  1. ``motor``: one fixed "real" motor drawn from the dataset seed, different from the nominal one the
-     drive is tuned on: Rs x U(0.8, 1.2), Rr x U(0.7, 1.3), Lm x U(0.9, 1.1), J x log-U(0.5, 3),
-     viscous and Coulomb friction U(0, max); optional main-flux saturation.
-  2. ``thermal``: a lumped winding temperature driven by the copper losses, tau dT/dt = T_amb +
-     R_th P_cu - T, and R(T) = R20 (1 + 0.0039 (T - 20)) for Rs and Rr. The experiments are one session
-     recorded in order: with ``chain``, each starts at the temperature the previous one ended at.
-  3. ``dead_time``: the inverter's dead-time error, -U_dt sign(i_x) per phase (smoothed over band_a),
-     added to the plant's voltage in the drive's frame; the logged u_d, u_q stay the command. It acts
-     inside the kernel: per 250 us control period, from the phase currents at the period's start and
-     the frame angle at its middle, held over the period like the voltage (kernel.py).
-
-**The operating conditions** (``operating``): like the paper's test bench, a load machine holding the
-speed while the load steps through plateaus: ``n_experiments - n_sweeps`` experiments at fixed speeds
-from 10 to 68 Hz (electrical), load plateaus 0 to 120 % of Tn in a seeded order (held to constant power
-above ``constant_power_above_hz``); ``n_sweeps`` experiments sweep the speed 10 -> 68 -> 10 Hz under
-the same kind of load plateaus. 10 x 120 s = 1200 s by default.
-
-**The measurement chain** (``sensors``, applied in this fixed order to the drive's instantaneous values at
-its control rate, 4 kHz, as the physical sensors see them; each stage has ``enabled`` and its own
-parameters; the noise parameters are per 4-kHz sample):
-  4. ``current_sensors``: gain error and offset per phase (a, b, c), drawn once (the bench's sensors):
-     dq -> abc with the drive's frame angle, i_x' = (1 + g_x) i_x + o_x. Offsets show up in dq as a
-     ripple at the stator frequency, unequal gains at twice it.
-  5. ``current_noise``: white Gaussian noise per phase, A.
-  6. ``current_adc``: quantisation, ``bits`` over +-``range_a`` (12 bit, +-30 A: 60/4096 A steps),
-     clipped to the range; then abc -> dq with the same angle (the three phases' common part, their
-     zero sequence, does not exist in dq and is dropped there, as in a drive).
-  7. ``speed_encoder``: an incremental encoder of ``counts_per_rev`` counts; the measured speed is the
-     count difference over one 250 us control period (the position integrated from the simulated speed
-     by the trapezoid rule), plus white noise, electrical rad/s; its 4-ms average is the count
-     difference over the 4 ms.
-  8. ``torque``: ``estimate`` = the drive's estimate with the nominal model, 1.5 np (Lm/Lr) psi_est
-     i_q, psi_est the nominal rotor-flux model run on the measured i_d (what a drive logs); or
-     ``meter`` = the air-gap torque through a first-order low-pass, plus offset and noise.
-
-**The log**: like the simulator's datasets, every channel is stored as its average over each 4-ms
-interval (``sim.logging.mode: average``, the default): the mean of the interval's 16 measured 4-kHz
-samples, as a drive's logger averaging its control-rate values does. So simulated and sensor data
-differ by the motor and the chain, not by how they are logged. ``sim.logging.mode: sample`` stores the
-last measured sample of each interval instead (instantaneous values, as a logger reading the drive's
-variables every 4 ms would; the encoder's speed is then its count difference over one control period).
-  9. ``spikes`` (on the log): sparse outliers: each logged row of each listed channel is hit with
-     ``probability``, by a value uniform in +-its amplitude (so bounded): glitches of the logged
-     values, which averaging does not smooth.
-The angle: the drive's frame angle at each 4-kHz sample instant (the simulator's aux output).
-The drive's own loops use the true currents and speed: the sensor errors are in the logged data only.
-
-Splits: the paper's 20 % fine-tune (stored as ``train``) / 80 % test by experiment; ``val`` is the last
-``split.val_tail`` of each fine-tune experiment (recordings.FinetuneSplit).
+The stages, in the fixed order the numbers are made (`STAGES`); each has ``enabled`` and the parameters
+of its dataclass below (conf/dataset/sensor.yaml lists them all, with the dataset's values):
+  in the plant (motorsweep.sim's hooks)        1 motor, 2 thermal, 3 dead_time
+  on the drive's 4-kHz samples                 4 current_sensors, 5 current_noise, 6 current_adc,
+                                               7 speed_encoder, 8 torque
+  on the log (4-ms means, as the simulator's)  9 spikes
+The drive's own loops see the true currents and speed: the errors are in the logged data only. What
+each stage computes, and the bench's operating conditions, are in docs/reference.md §3. Splits: the
+paper's 20 % fine-tune (stored as ``train``, its tail as ``val``) / 80 % test by experiment
+(recordings.FinetuneSplit).
 """
 
 from __future__ import annotations

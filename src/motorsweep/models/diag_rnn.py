@@ -7,30 +7,14 @@ Recurrence, per channel and per direction (elementwise, so channels never mix):
 The backward direction runs the same recurrence from the last step to the first; the output is
 cat[forward, backward] on the channel axis (the order `nn.RNN(bidirectional=True)` uses).
 
-On CPU (`diag_birnn` with a CPU tensor) the whole recurrence runs in the numba kernels of
-`diag_kernels`: one compiled pass forward and one backward, batch rows in parallel, channels as SIMD
-lanes, time sequential (tanh makes it inherently sequential: a parallel scan would not be exact). It
-reads the convolution's (B, C, L) output and writes the (B, 2C, L) result directly, so the transposes
-and the concatenation of a torch formulation disappear too. Measured at batch 256, W = 100 on the
-2-core machine (interleaved in one process): DiagBiRNN-Skip's training step went from 1.1-1.5x to 0.9-1.1x
-of its FLOPs at Skip's FLOP/s (bench/bench_models.py).
-
-Elsewhere (CUDA) `diag_birnn_torch` runs it as torch ops, in a custom autograd Function:
-
-* the input part w * x_t + b of every step is one whole-tensor op per direction, and the whole batch and
-  all channels move together, so a time step is two in-place ops per direction (addcmul, tanh) under
-  no_grad;
-* the backward is the reverse-time recurrence of the same shape,
-  dz_t = (dh_t + u * dz_{t+1}) * (1 - h_t^2), two in-place ops per step and direction, after which
-  dx, dw, du, db are whole-tensor products and sums;
-* the time axis sits second, (B, L, C), a step's slice (B, C) contiguous along channels;
-* the two directions live in separate (B, L, C) buffers (see `_DiagBiRecurrence`).
-
-Measured on CPU for that torch path and dropped: a time-major (L, 2, B, C) block, packing the four
-encoder levels into one zero-padded loop, and stacking the time-reversed sequence next to the forward
-one so that one op serves both directions.
-
-`diag_birnn_reference` is the plain step-by-step version, the ground truth for tests and the bench.
+Three implementations of the one recurrence, all (B, C, L) -> (B, 2C, L):
+- `diag_birnn` on CPU: the numba kernels of `diag_kernels`, one compiled pass forward and one backward
+  (batch rows in parallel, channels as SIMD lanes; time stays sequential, since tanh admits no exact
+  parallel scan), reading the convolution's output and writing the result with no transposes between.
+- `diag_birnn_torch`, elsewhere (CUDA): torch ops in a custom autograd Function, two in-place ops per
+  time step and direction in both passes (`_DiagBiRecurrence`).
+- `diag_birnn_reference`: plain step by step with autograd, the ground truth for tests and the bench.
+The layouts measured for the fast paths, and those dropped, are in docs/reference.md, section 5.
 """
 
 from __future__ import annotations
