@@ -1,5 +1,15 @@
-# motorsweep runner: `python -m motorsweep model=... window=...`, sweeps with -m.
-# Groups: model (14 keys), loss (mse, tv_mse), dataset (tiny, cpu, sim), trainer (cpu, paper, smoke).
+# motorsweep runner: `python -m motorsweep model=... window=...`, sweeps with -m or sweep=NAME.
+# Config groups, conf/GROUP/OPTION.yaml (a test keeps this list equal to the folders):
+#   model           the 14 networks of docs/reference.md section 5, e.g. encdec_diag_birnn_skip
+#   loss            mse, tv_mse
+#   dataset         cpu, recordings, sensor, sim, tiny
+#   trainer         cpu, finetune, paper, smoke, study
+#   paths           default: the output root, $MOTORSWEEP_HOME or the current directory
+#   scale           cpu, paper, smoke, study: dataset, trainer and launcher together (none by default)
+#   sweep           benchmarks, claims, demo, encdec, finetune, loss: a paper table or the claims study
+#   arm             the claims study's sides (conf/arm/), swept by sweep=claims
+#   local           this machine's settings: local/default.yaml, git-ignored (conf/local/*.example)
+#   hydra/launcher  local, local_submitit, slurm, slurm_cpu (none: Hydra's basic launcher, one job at a time)
 defaults:
   - motorsweep_schema
   - model: encdec_diag_birnn_skip

@@ -80,3 +80,18 @@ def test_no_user_facing_text_cites_internal_documents_or_issue_numbers(tmp_path)
     for file in sorted(out.glob("*.md")) + sorted(out.glob("*.html")):
         hits += [f"{file.name}: {ln.strip()}" for ln in file.read_text().splitlines() if INTERNAL.search(ln)]
     assert not hits, "\n".join(hits)
+
+
+def test_the_config_yaml_header_and_the_readme_name_every_config_group_and_its_options():
+    conf = REPO / "conf"
+    groups = {p.name for p in conf.iterdir() if p.is_dir() and p.name != "hydra"} | {"hydra/launcher"}
+    header = (conf / "config.yaml").read_text().split("\ndefaults:", 1)[0]
+    listed = dict(re.findall(r"^#   (\S+) {2,}(.+)$", header, re.M))
+    assert set(listed) == groups
+    for group, text in listed.items():
+        options = sorted(p.stem for p in (conf / group).glob("*.yaml"))
+        names = re.match(r"[a-z_0-9]+(?:, [a-z_0-9]+)*", text).group(0).split(", ")
+        if names[0] in options:  # an enumerated group: every option, nothing else
+            assert sorted(names) == options, group
+    paragraph = (REPO / "README.md").read_text().split("\nConfig groups (`conf/`", 1)[1].split("\n\n", 1)[0]
+    assert {g for g in groups if f"`{g}`" not in paragraph} == set()
