@@ -1,13 +1,27 @@
-# motorsweep runner: `python -m motorsweep model=... window=...`, sweeps with -m.
-# Groups: model (14 keys), loss (mse, tv_mse), dataset (tiny, cpu, sim), trainer (cpu, paper, smoke).
+# motorsweep runner: `python -m motorsweep model=... window=...`, sweeps with -m or sweep=NAME.
+# Config groups, conf/GROUP/OPTION.yaml (a test keeps this list equal to the folders):
+#   model           the 14 networks of docs/reference.md section 5, e.g. encdec_diag_birnn_skip
+#   loss            mse, tv_mse
+#   dataset         cpu, recordings, sensor, sim, tiny
+#   trainer         cpu, finetune, paper, smoke, study
+#   paths           default: the output root, $MOTORSWEEP_HOME or the current directory
+#   scale           cpu, paper, smoke, study: dataset, trainer and launcher together (none by default)
+#   sweep           benchmarks, claims, demo, encdec, finetune, loss: a paper table or the claims study
+#   arm             the claims study's sides (conf/arm/), swept by sweep=claims
+#   local           this machine's settings: local/default.yaml, git-ignored (conf/local/*.example)
+#   hydra/launcher  local, local_submitit, slurm, slurm_cpu (none: Hydra's basic launcher, one job at a time)
 defaults:
   - motorsweep_schema
   - model: encdec_diag_birnn_skip
   - loss: tv_mse
   - dataset: cpu
   - trainer: cpu
+  - paths: default
   - scale: null       # sweeps pick cpu; scale=paper for the paper's
   - _self_
+  - sweep: null       # a paper table or the claims study as one file: sweep=claims
+  - arm: null         # one side of a claims comparison (the claims sweep sweeps it)
+  - optional local: default   # this machine's settings, git-ignored (conf/local/default.yaml.example)
 
 window: 100        # input length W; sweep with window=5,10,20 or window='range(5,205,5)'
 target: i_d        # i_d | i_q | torque | all (one multi-output model)
@@ -25,9 +39,9 @@ hydra:
     name: motorsweep
     chdir: false
   run:
-    dir: ${oc.env:MOTORSWEEP_HOME,.}/outputs/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
+    dir: ${paths.root}/outputs/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
   sweep:
-    dir: ${oc.env:MOTORSWEEP_HOME,.}/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
+    dir: ${paths.root}/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
     subdir: ${hydra.job.num}
   callbacks:
     mlflow_sweep:

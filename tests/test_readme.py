@@ -15,7 +15,7 @@ import pytest
 from conftest import REPO
 
 INTERNAL = re.compile(r"\bSPEC\b|\b[Ii]ssue #?\d+\b")
-USER_FACING = ["README.md", "Makefile", "docs", "src", "conf", "sweeps"]
+USER_FACING = ["README.md", "Makefile", "docs", "src", "conf"]
 
 
 def section_commands(readme: str, title: str) -> list[str]:
@@ -41,7 +41,7 @@ def test_quick_start_runs_as_written_in_a_fresh_shell(home, tmp_path):
     commands = section_commands((REPO / "README.md").read_text(), "Quick start")
     assert commands and all(c.startswith("python -m motorsweep") for c in commands)
     clone = tmp_path / "clone"
-    for name in ("src", "conf", "sweeps"):
+    for name in ("src", "conf"):
         shutil.copytree(REPO / name, clone / name, symlinks=True)
     for name in ("README.md", "pyproject.toml", "Makefile"):
         shutil.copy(REPO / name, clone / name)
@@ -80,3 +80,18 @@ def test_no_user_facing_text_cites_internal_documents_or_issue_numbers(tmp_path)
     for file in sorted(out.glob("*.md")) + sorted(out.glob("*.html")):
         hits += [f"{file.name}: {ln.strip()}" for ln in file.read_text().splitlines() if INTERNAL.search(ln)]
     assert not hits, "\n".join(hits)
+
+
+def test_the_config_yaml_header_and_the_readme_name_every_config_group_and_its_options():
+    conf = REPO / "conf"
+    groups = {p.name for p in conf.iterdir() if p.is_dir() and p.name != "hydra"} | {"hydra/launcher"}
+    header = (conf / "config.yaml").read_text().split("\ndefaults:", 1)[0]
+    listed = dict(re.findall(r"^#   (\S+) {2,}(.+)$", header, re.M))
+    assert set(listed) == groups
+    for group, text in listed.items():
+        options = sorted(p.stem for p in (conf / group).glob("*.yaml"))
+        names = re.match(r"[a-z_0-9]+(?:, [a-z_0-9]+)*", text).group(0).split(", ")
+        if names[0] in options:  # an enumerated group: every option, nothing else
+            assert sorted(names) == options, group
+    paragraph = (REPO / "README.md").read_text().split("\nConfig groups (`conf/`", 1)[1].split("\n\n", 1)[0]
+    assert {g for g in groups if f"`{g}`" not in paragraph} == set()

@@ -54,6 +54,7 @@ CASES = [
     (["dataset.n_experiments=0"], ["dataset.n_experiments=0", "at least 1"]),
     (["model=nope"], ["model=nope", "available:", "encdec_diag_birnn_skip"]),
     (["loss=l1"], ["loss=l1", "mse, tv_mse"]),
+    (["+sweep=demo"], ["+sweep=demo", "takes no '+': sweep=demo"]),
     (["mlflow.tracking_uri=http://127.0.0.1:9"], ["http://127.0.0.1:9", "does not answer"]),
 ]
 
@@ -80,7 +81,7 @@ def test_a_multirun_lists_every_bad_job_before_any_starts(tmp_path):
 
 
 def test_a_sweep_file_is_checked_job_by_job(tmp_path):
-    proc, _ = motorsweep(["+sweep=demo", "trainer.lr=0"], tmp_path)
+    proc, _ = motorsweep(["sweep=demo", "trainer.lr=0"], tmp_path)
     assert proc.returncode == 2 and len(error_lines(proc)) == 1  # one problem, shared by the 14 jobs
     assert "trainer.lr=0" in error_lines(proc)[0]
 
@@ -139,10 +140,10 @@ def test_model_and_loss_yaml_files_list_every_key_of_their_dataclass():
 
     from motorsweep import paths
     from motorsweep.losses import loss_config
-    from motorsweep.models import MODELS, model_config
+    from motorsweep.models import MODELS, default_config, model_config
 
-    for key in MODELS:
-        yaml = OmegaConf.to_container(OmegaConf.load(paths.CONF_DIR / "model" / f"{key}.yaml"))
+    for key in MODELS:  # a model file with the family file it starts from (what Hydra composes)
+        yaml = OmegaConf.to_container(default_config(key))
         assert set(yaml) == {f.name for f in dataclasses.fields(model_config(yaml))}, key
     for file in (paths.CONF_DIR / "loss").glob("*.yaml"):
         yaml = OmegaConf.to_container(OmegaConf.load(file))
