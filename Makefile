@@ -103,11 +103,11 @@ reproduce: install ## the CPU scale of every sweep of the study, then the tables
 # SCALE=paper the paper's scale and protocol (one model per target) for a GPU machine.
 comma := ,
 STUDY_ARGS := $(if $(filter paper,$(SCALE)),scale=paper target=i_d$(comma)i_q$(comma)torque,)
-study: install ## the claims sweep (3 seeds, runs until their validation loss plateaus), then reports/claims.md; resumable [SCALE=paper]
+study: install ## the claims sweep (3 seeds, 640 annealed steps a run), then reports/claims.md; resumable [SCALE=paper]
 	@start=$$(date +%s); status=0; \
 	$(PY) -m motorsweep sweep=claims $(STUDY_ARGS) $(ARGS) || status=$$?; \
 	$(PY) -m motorsweep.report --sweep claims || status=$$?; \
-	echo "study ($(SCALE) scale): $$(( $$(date +%s) - start )) s; rerun the same command to finish what failed or was cut short"; \
+	echo "study ($(if $(filter paper,$(SCALE)),paper,study) scale): $$(( $$(date +%s) - start )) s; rerun the same command to finish what failed or was cut short"; \
 	exit $$status
 
 lint: install ## ruff over src and tests

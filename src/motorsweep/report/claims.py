@@ -283,7 +283,7 @@ def compare(
 STUDY_SWEEP = "claims"
 NO_RUNS = (
     "No claim has two seeds to pair yet (claims.md lists what the runs give): `make study` (or "
-    "`python -m motorsweep +sweep=claims`) runs every side with three seeds."
+    "`python -m motorsweep sweep=claims`) runs every side with three seeds."
 )
 
 

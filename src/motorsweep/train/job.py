@@ -86,7 +86,7 @@ def resolve_init_from(cfg: RunConfig) -> str | None:
     if not runs:
         raise ValueError(
             f"init_from={ref}: no finished training run of {run_name(cfg)} with loss "
-            f"{cfg.loss['name']} on dataset {source!r}; train it first (e.g. +sweep=loss)"
+            f"{cfg.loss['name']} on dataset {source!r}; train it first (e.g. sweep=loss)"
         )
     return runs[0]["run_id"]  # newest first
 
