@@ -163,17 +163,23 @@ def _choice(key: str, value: Any, allowed: tuple[str, ...]) -> None:
         _fail(key, value, f"must be one of {', '.join(allowed)}")
 
 
-def conv_min_window(model_cfg: dict) -> int:
-    """The smallest window a model accepts, from its config alone (no torch): unpadded convolutions of
-    `kernels`/`strides` need (L-1)*s + k samples per layer, counted back from one output sample; models
-    without convolutions take any window. The same count as `motorsweep.models.min_window` (tested)."""
-    kernels, strides = model_cfg.get("kernels"), model_cfg.get("strides")
-    if not kernels or not strides or len(kernels) != len(strides):
-        return 1
+def min_conv_window(kernels, strides) -> int:
+    """Smallest window for which every unpadded Conv1d of a stack has an output of length >= 1: each
+    layer needs (L-1)*s + k samples, counted back from one output sample. The one copy of this count
+    (the models use it too); torch-free, so the start-up checks can call it."""
     length = 1
     for k, s in zip(reversed(list(kernels)), reversed(list(strides)), strict=True):
         length = (length - 1) * int(s) + int(k)
     return length
+
+
+def conv_min_window(model_cfg: dict) -> int:
+    """The smallest window a model accepts, from its config alone (no torch); models without
+    convolutions take any window. Equals `motorsweep.models.min_window` once defaults are filled (tested)."""
+    kernels, strides = model_cfg.get("kernels"), model_cfg.get("strides")
+    if not kernels or not strides or len(kernels) != len(strides):
+        return 1
+    return min_conv_window(kernels, strides)
 
 
 def window_shortfall(model_cfg: dict, window: int, min_window=conv_min_window) -> str | None:

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from motorsweep.config import min_conv_window  # noqa: F401  (re-exported: encdec, registry)
 from motorsweep.models.feedforward import mlp
 
 
@@ -16,14 +17,6 @@ def conv_lengths(window: int, kernels: Sequence[int], strides: Sequence[int]) ->
     for k, s in zip(kernels, strides, strict=True):
         lengths.append((lengths[-1] - k) // s + 1)
     return lengths
-
-
-def min_conv_window(kernels: Sequence[int], strides: Sequence[int]) -> int:
-    """Smallest window for which every unpadded Conv1d of the stack has an output of length >= 1."""
-    length = 1
-    for k, s in zip(reversed(kernels), reversed(strides), strict=True):
-        length = (length - 1) * s + k
-    return length
 
 
 def conv_stack(in_channels: int, channels: Sequence[int], kernels: Sequence[int], strides: Sequence[int]):
