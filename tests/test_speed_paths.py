@@ -26,3 +26,106 @@ def test_reuse_freed_memory_stops_page_faults_of_repeated_large_buffers():
     # without reuse every round maps and faults in 5 x 8,192 fresh pages (40,960, measured); with it a
     # round now and then still re-faults one buffer, so take the best of three
     assert min(churn() for _ in range(3)) < 8192
+
+
+def channel_major_forward(model, x):
+    """The encoder-decoder as plain 1-D modules on (B, C, L) tensors: the layout-free reference."""
+    feats = []
+    for layer in model.encoder:
+        x = layer(x)
+        feats.append(x)
+    if model.skip == "recurrent":
+        skips = [rnn(f) for rnn, f in zip(model.skips, feats, strict=True)]
+    elif model.skip == "plain":
+        skips = feats[:-1] + [None]
+    else:
+        skips = [None] * len(feats)
+    y = feats[-1]
+    for layer, s in zip(model.decoder, reversed(skips), strict=True):
+        y = layer(y if s is None else torch.cat((y, s), dim=1))
+    return y
+
+
+ENCDECS = [
+    "encdec_shallow",
+    "encdec_deep",
+    "encdec_skip",
+    "encdec_rnn_skip",
+    "encdec_birnn_skip",
+    "encdec_diag_birnn_skip",
+]
+
+
+@pytest.mark.parametrize("key", ENCDECS)
+@pytest.mark.parametrize("window", [29, 100, 200])
+def test_channels_last_encdec_matches_the_channel_major_modules(key, window):
+    from motorsweep.models import build_model, min_window
+
+    window = max(window, min_window({"name": key}))
+    torch.manual_seed(window)
+    model = build_model({"name": key}, window, out_channels=3)
+    x = torch.randn(4, 3, window)
+    out = model(x)
+    assert out.shape == (4, 3, window) and out.is_contiguous()
+    # float32: the kernels sum in another order, round-off only (measured against the tensor's size)
+    ref = channel_major_forward(model, x)
+    assert (out - ref).norm() <= 1e-5 * ref.norm()
+    # gradients in float64: in float32 a pre-activation within round-off of zero can take the other side
+    # of a ReLU on the two paths (seen once in 157k at W = 100), which moves a gradient by far more than
+    # round-off although both paths are right
+    model.double()
+    xd = x.double().requires_grad_()
+    seed = torch.randn(4, 3, window, dtype=torch.float64)
+    results = []
+    for forward in (model.forward, lambda x: channel_major_forward(model, x)):
+        model.zero_grad(set_to_none=True)
+        xd.grad = None
+        forward(xd).backward(seed)
+        results.append([("dx", xd.grad.clone())] + [(n, p.grad.clone()) for n, p in model.named_parameters()])
+    for (name, a), (ref_name, r) in zip(*results, strict=True):
+        assert name == ref_name
+        torch.testing.assert_close(a, r, rtol=1e-9, atol=1e-11, msg=name)
+
+
+def test_channels_last_strided_encdec_matches_the_channel_major_modules():
+    from motorsweep.models import build_model
+
+    torch.manual_seed(0)
+    model = build_model({"name": "encdec_skip", "strides": [2, 1, 2, 1]}, 100)
+    x = torch.randn(2, 3, 100)
+    torch.testing.assert_close(model(x), channel_major_forward(model, x), rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("impl", ["numba", "torch"])
+def test_diag_recurrence_gives_the_same_on_channels_last_inputs(impl):
+    from motorsweep.models.diag_rnn import diag_birnn, diag_birnn_torch
+
+    fn = diag_birnn if impl == "numba" else diag_birnn_torch
+    g = torch.Generator().manual_seed(3)
+    base = torch.randn(4, 16, 37, generator=g)
+    w, u, b = (torch.randn(2, 16, generator=g).mul(0.5).requires_grad_() for _ in range(3))
+    seed = torch.randn(4, 32, 37, generator=g)
+    results = []
+    for x in (base.clone(), base.transpose(1, 2).contiguous().transpose(1, 2)):  # channel-major, channels last
+        x.requires_grad_()
+        out = fn(x, w, u, b)
+        results.append((out, *torch.autograd.grad(out, (x, w, u, b), seed)))
+    for name, a, r in zip(("h", "dx", "dw", "du", "db"), *results, strict=True):
+        torch.testing.assert_close(a, r, rtol=0, atol=0, msg=name)
+    assert results[1][1].stride(1) == 1  # dx comes back channels last, as x came in
+
+
+def test_the_recurrence_kernels_leave_torchs_thread_count_alone():
+    # numba's OpenMP pool, launched by the first kernel call, resets OpenMP's (and so torch's) thread
+    # count to every core; a fresh process, since this one's pool may be running already
+    import subprocess
+
+    code = (
+        "import torch; torch.set_num_threads(1)\n"
+        "from motorsweep.models import diag_birnn\n"
+        "x = torch.randn(2, 4, 9); p = torch.ones(4)\n"
+        "diag_birnn(x, p, p * 0.1, p * 0)\n"
+        "print(torch.get_num_threads())\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "1"

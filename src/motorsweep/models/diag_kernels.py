@@ -2,10 +2,10 @@
 
     h_t = tanh(w * x_t + u * h_{t-1} + b)        (forward direction; the backward one runs t = L-1 .. 0)
 
-Layout: x (B, C, L) exactly as the convolution before it leaves it, output (B, 2C, L) = cat[fwd, bwd]
-written in place, so no transposes or concatenations happen outside. Inside, each batch row is one
-`prange` task: its (C, L) block is transposed into a thread-local (L, C) tile, so that a time step is a
-loop over contiguous channels, which LLVM turns into SIMD code; the time loop itself stays sequential.
+Layout: channels last, x (B, L, C) as the channels-last convolution before it leaves it, output
+(B, L, 2C) = cat[fwd, bwd] on channels written in place, so no transposes happen outside or inside. Each
+batch row is one `prange` task; a time step is a loop over contiguous channels, which LLVM turns into
+SIMD code; the time loop itself stays sequential.
 
 float32 uses `tanh32`, a rational approximation that vectorises (libm's tanhf is a scalar call, ~10x
 slower here without Intel's SVML); its largest error is 4e-7 absolute over the whole real line (a few
@@ -67,55 +67,43 @@ def _tanh_by_type(v):
 
 @numba.njit(cache=True, parallel=True)
 def forward(x, w, u, b, out):
-    """x (B, C, L); w, u, b (2, C) per direction; out (B, 2C, L) <- cat[h_fwd, h_bwd]."""
-    n, c_n, length = x.shape
+    """x (B, L, C); w, u, b (2, C) per direction; out (B, L, 2C) <- cat[h_fwd, h_bwd] on channels."""
+    n, length, c_n = x.shape
     for i in numba.prange(n):
-        xt = np.empty((length, c_n), dtype=x.dtype)
-        ht = np.empty((length, c_n), dtype=x.dtype)
         for d in range(2):
-            for c in range(c_n):
-                for t in range(length):
-                    xt[t, c] = w[d, c] * x[i, c, t] + b[d, c]
+            o = d * c_n
             first, stop, step = (0, length, 1) if d == 0 else (length - 1, -1, -1)
             for c in range(c_n):
-                ht[first, c] = tanh(xt[first, c])
+                out[i, first, o + c] = tanh(w[d, c] * x[i, first, c] + b[d, c])
             for t in range(first + step, stop, step):
                 for c in range(c_n):
-                    ht[t, c] = tanh(xt[t, c] + u[d, c] * ht[t - step, c])
-            for c in range(c_n):
-                for t in range(length):
-                    out[i, d * c_n + c, t] = ht[t, c]
+                    out[i, t, o + c] = tanh((w[d, c] * x[i, t, c] + b[d, c]) + u[d, c] * out[i, t - step, o + c])
 
 
 @numba.njit(cache=True, parallel=True)
 def backward(x, h, g, w, u, dx, dw, du, db):
-    """x (B, C, L), h and g = dLoss/dh (B, 2C, L); w, u (2, C).
+    """x (B, L, C), h and g = dLoss/dh (B, L, 2C); w, u (2, C).
 
-    Writes dx (B, C, L) and the per-row partial sums dw, du, db (B, 2, C).
+    Writes dx (B, L, C) and the per-row partial sums dw, du, db (B, 2, C).
     """
-    n, c_n, length = x.shape
+    n, length, c_n = x.shape
     one = np.ones(1, dtype=x.dtype)[0]  # a bare 1 would promote float32 arithmetic to float64
     for i in numba.prange(n):
-        xt = np.empty((length, c_n), dtype=x.dtype)
-        ht = np.empty((length, c_n), dtype=x.dtype)
         dz = np.empty((length, c_n), dtype=x.dtype)
-        dxt = np.zeros((length, c_n), dtype=x.dtype)
-        for c in range(c_n):
-            for t in range(length):
-                xt[t, c] = x[i, c, t]
+        for t in range(length):
+            for c in range(c_n):
+                dx[i, t, c] = 0
         for d in range(2):
             o = d * c_n
-            for c in range(c_n):
-                for t in range(length):
-                    ht[t, c] = h[i, o + c, t]
-                    dz[t, c] = g[i, o + c, t]
             # the reverse of this direction's time order: the forward one ends at L-1
             last, stop, step = (length - 1, -1, -1) if d == 0 else (0, length, 1)
             for c in range(c_n):
-                dz[last, c] *= one - ht[last, c] * ht[last, c]
+                hl = h[i, last, o + c]
+                dz[last, c] = g[i, last, o + c] * (one - hl * hl)
             for t in range(last + step, stop, step):
                 for c in range(c_n):
-                    dz[t, c] = (dz[t, c] + u[d, c] * dz[t - step, c]) * (one - ht[t, c] * ht[t, c])
+                    ht = h[i, t, o + c]
+                    dz[t, c] = (g[i, t, o + c] + u[d, c] * dz[t - step, c]) * (one - ht * ht)
             # h_{t-1} of this direction feeds step t through u: t-1 forward, t+1 backward
             prev = -1 if d == 0 else 1
             t0, t1 = (1, length) if d == 0 else (0, length - 1)
@@ -125,12 +113,9 @@ def backward(x, h, g, w, u, dx, dw, du, db):
                 db[i, d, c] = 0
             for t in range(length):
                 for c in range(c_n):
-                    dxt[t, c] += w[d, c] * dz[t, c]
-                    dw[i, d, c] += dz[t, c] * xt[t, c]
+                    dx[i, t, c] += w[d, c] * dz[t, c]
+                    dw[i, d, c] += dz[t, c] * x[i, t, c]
                     db[i, d, c] += dz[t, c]
             for t in range(t0, t1):
                 for c in range(c_n):
-                    du[i, d, c] += dz[t, c] * ht[t + prev, c]
-        for c in range(c_n):
-            for t in range(length):
-                dx[i, c, t] = dxt[t, c]
+                    du[i, d, c] += dz[t, c] * h[i, t + prev, o + c]

@@ -69,7 +69,8 @@ class _DiagBiRecurrence(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, x, w, u, b):
+    def forward(ctx, x, w, u, b, channels_last=False):
+        ctx.channels_last = channels_last  # the caller's layout, for dx
         last = x.shape[1] - 1
         # the input part w * x_t + b of every step in one op; the loop then overwrites it with h in place
         hf = torch.addcmul(_per_direction(b, 0), _per_direction(w, 0), x)
@@ -117,10 +118,10 @@ class _DiagBiRecurrence(torch.autograd.Function):
                 dx = (dzf + dzb).mul_(w)
             else:
                 dx = torch.addcmul(dzf * w[0], dzb, w[1])
-            # x reached us as a channel-major (B, C, L) tensor transposed to (B, L, C): hand dx back in
-            # that memory layout, so the convolution before us gets a contiguous gradient (a transposed
-            # one sends its backward down a path several times slower).
-            dx = dx.transpose(1, 2).contiguous().transpose(1, 2)
+            # hand dx back in the memory layout x came in (channel-major or channels last), so the
+            # convolution before us gets the gradient layout it runs fastest on
+            if not ctx.channels_last:
+                dx = dx.transpose(1, 2).contiguous().transpose(1, 2)
         if ctx.needs_input_grad[1]:
             dw = total((dzf + dzb) * x) if w.dim() == 1 else torch.stack((total(dzf * x), total(dzb * x)))
         if ctx.needs_input_grad[2]:
@@ -128,14 +129,20 @@ class _DiagBiRecurrence(torch.autograd.Function):
             du = _param_grad((total(dzf[:, 1:] * hf[:, :-1]), total(dzb[:, :-1] * hb[:, 1:])), u)
         if ctx.needs_input_grad[3]:
             db = _param_grad((total(dzf), total(dzb)), b)
-        return dx, dw, du, db
+        return dx, dw, du, db, None
 
 
 def _numba_threads() -> int:
-    """Give numba's pool as many threads as torch's intra-op pool (within the cores numba started)."""
-    n = max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS))
+    """Give numba's pool as many threads as torch's intra-op pool (within the cores numba started).
+
+    With numba's OpenMP layer, launching its pool (on first use) resets OpenMP's thread count, which is
+    torch's too: torch's count is put back, or a one-thread job would run on every core from then on."""
+    n_torch = torch.get_num_threads()
+    n = max(1, min(n_torch, numba.config.NUMBA_NUM_THREADS))
     if numba.get_num_threads() != n:
         numba.set_num_threads(n)
+    if torch.get_num_threads() != n_torch:
+        torch.set_num_threads(n_torch)
     return n
 
 
@@ -148,33 +155,35 @@ def _both_directions(p: torch.Tensor) -> np.ndarray:
 class _DiagBiRecurrenceNumba(torch.autograd.Function):
     """CPU: the whole recurrence, forward and backward, in the numba kernels of `diag_kernels`.
 
-    x: (B, C, L) float32 or float64; w, u, b: (C,) or (2, C). Returns (B, 2C, L) = cat[fwd, bwd].
+    x: (B, C, L) float32 or float64; w, u, b: (C,) or (2, C). Returns (B, 2C, L) = cat[fwd, bwd]. The
+    kernels work channels last: a channels-last x (the encoder-decoder's layout) passes in as it is and
+    the result and dx come back channels last; any other x is copied once.
     """
 
     @staticmethod
     def forward(ctx, x, w, u, b):
-        x = x.detach().contiguous()
-        out = x.new_empty(x.shape[0], 2 * x.shape[1], x.shape[2])
+        xl = x.detach().transpose(1, 2).contiguous()  # (B, L, C): free when x is channels last
+        out = xl.new_empty(xl.shape[0], xl.shape[1], 2 * xl.shape[2])
         _numba_threads()
         diag_kernels.forward(
-            x.numpy(), _both_directions(w), _both_directions(u), _both_directions(b), out.numpy()
+            xl.numpy(), _both_directions(w), _both_directions(u), _both_directions(b), out.numpy()
         )
-        ctx.save_for_backward(x, out, w, u, b)
-        return out
+        ctx.save_for_backward(xl, out, w, u, b)
+        return out.transpose(1, 2)
 
     @staticmethod
     @once_differentiable
     def backward(ctx, grad):
-        x, out, w, u, b = ctx.saved_tensors
-        n, c = x.shape[:2]
-        grad = grad.contiguous()
-        dx = torch.empty_like(x)
-        partial = [x.new_empty(n, 2, c) for _ in range(3)]  # dw, du, db per batch row and direction
+        xl, out, w, u, b = ctx.saved_tensors
+        n, c = xl.shape[0], xl.shape[2]
+        gl = grad.transpose(1, 2).contiguous()
+        dx = torch.empty_like(xl)
+        partial = [xl.new_empty(n, 2, c) for _ in range(3)]  # dw, du, db per batch row and direction
         _numba_threads()
         diag_kernels.backward(
-            x.numpy(),
+            xl.numpy(),
             out.numpy(),
-            grad.numpy(),
+            gl.numpy(),
             _both_directions(w),
             _both_directions(u),
             dx.numpy(),
@@ -183,7 +192,7 @@ class _DiagBiRecurrenceNumba(torch.autograd.Function):
         dw, du, db = (
             _param_grad(tuple(s.sum(0).unbind(0)), p) for s, p in zip(partial, (w, u, b), strict=True)
         )
-        return dx, dw, du, db
+        return dx.transpose(1, 2), dw, du, db
 
 
 def diag_birnn(x: torch.Tensor, w: torch.Tensor, u: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -202,7 +211,10 @@ def diag_birnn_torch(x: torch.Tensor, w: torch.Tensor, u: torch.Tensor, b: torch
 
     Same arguments and result as `diag_birnn`.
     """
-    hf, hb = _DiagBiRecurrence.apply(x.transpose(1, 2).contiguous(), w, u, b)
+    channels_last = x.stride(1) == 1
+    hf, hb = _DiagBiRecurrence.apply(x.transpose(1, 2).contiguous(), w, u, b, channels_last)
+    if channels_last:  # the encoder-decoder's layout: (B, L, 2C) viewed as (B, 2C, L)
+        return torch.cat((hf, hb), dim=2).transpose(1, 2)
     # one pass back to channel-major, both directions written straight into the output
     return torch.cat((hf.transpose(1, 2), hb.transpose(1, 2)), dim=1)
 
