@@ -48,8 +48,41 @@ def conv_nhwc(conv: nn.Module, x: torch.Tensor) -> torch.Tensor:
     """An nn.Conv1d / nn.ConvTranspose1d applied to a channels-last (B, C, 1, L) map as a 2-D one."""
     w, stride = conv.weight.unsqueeze(2), (1, conv.stride[0])
     if isinstance(conv, nn.ConvTranspose1d):
+        if stride == (1, 1) and conv.in_channels >= 256 and conv.kernel_size[0] <= 5:
+            return _ConvTransposeGemmWeightGrad.apply(x, conv.weight, conv.bias)
         return F.conv_transpose2d(x, w, conv.bias, stride, output_padding=(0, conv.output_padding[0]))
     return F.conv2d(x, w, conv.bias, stride)
+
+
+class _ConvTransposeGemmWeightGrad(torch.autograd.Function):
+    """Stride-1 ConvTranspose on a channels-last (B, C, 1, L) map, weight (C, O, k), whose backward
+    computes the weight gradient as one GEMM, x^T (C, B*L) @ im2col(dy) (B*L, O*k): for C >= 256 and
+    k <= 5 that ran at 71-86 % of SGEMM where oneDNN's backward-weights kernel ran at 47-66 % (1 and 2
+    threads); the other layers measured no gain. Forward and input gradient stay oneDNN's."""
+
+    @staticmethod
+    def forward(ctx, x, weight, bias):
+        ctx.save_for_backward(x, weight)
+        ctx.has_bias = bias is not None
+        return F.conv_transpose2d(x, weight.unsqueeze(2), bias)
+
+    @staticmethod
+    def backward(ctx, dy):
+        x, weight = ctx.saved_tensors
+        c, o, k = weight.shape
+        dy = dy.contiguous(memory_format=torch.channels_last)
+        dx = dw = db = None
+        if ctx.needs_input_grad[0]:
+            dx = torch.ops.aten.convolution_backward(
+                dy, x, weight.unsqueeze(2), None, [1, 1], [0, 0], [1, 1], True, [0, 0], 1, [True, False, False]
+            )[0]
+        dyl = dy.squeeze(2).transpose(1, 2)  # (B, L + k - 1, O), contiguous
+        if ctx.needs_input_grad[1]:
+            cols = dyl.unfold(1, k, 1).reshape(-1, o * k)  # (B*L, O*k): y[t + j] took x[t] @ W[:, :, j]
+            dw = (x.squeeze(2).transpose(1, 2).reshape(-1, c).t() @ cols).view(c, o, k)
+        if ctx.has_bias and ctx.needs_input_grad[2]:
+            db = dyl.sum((0, 1))
+        return dx, dw, db
 
 
 def to_nhwc(x: torch.Tensor) -> torch.Tensor:
