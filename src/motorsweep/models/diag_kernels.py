@@ -70,14 +70,24 @@ def forward(x, w, u, b, out):
     """x (B, L, C); w, u, b (2, C) per direction; out (B, L, 2C) <- cat[h_fwd, h_bwd] on channels."""
     n, length, c_n = x.shape
     for i in numba.prange(n):
+        # the recurrence runs in thread-local tiles, which LLVM knows alias nothing, so the channel loop
+        # vectorises (written straight into `out`, it ran 2x slower)
+        xt = np.empty((length, c_n), dtype=x.dtype)
+        ht = np.empty((length, c_n), dtype=x.dtype)
         for d in range(2):
             o = d * c_n
+            for t in range(length):
+                for c in range(c_n):
+                    xt[t, c] = w[d, c] * x[i, t, c] + b[d, c]
             first, stop, step = (0, length, 1) if d == 0 else (length - 1, -1, -1)
             for c in range(c_n):
-                out[i, first, o + c] = tanh(w[d, c] * x[i, first, c] + b[d, c])
+                ht[first, c] = tanh(xt[first, c])
             for t in range(first + step, stop, step):
                 for c in range(c_n):
-                    out[i, t, o + c] = tanh((w[d, c] * x[i, t, c] + b[d, c]) + u[d, c] * out[i, t - step, o + c])
+                    ht[t, c] = tanh(xt[t, c] + u[d, c] * ht[t - step, c])
+            for t in range(length):
+                for c in range(c_n):
+                    out[i, t, o + c] = ht[t, c]
 
 
 @numba.njit(cache=True, parallel=True)
