@@ -106,7 +106,8 @@ def test_diag_recurrence_gives_the_same_on_channels_last_inputs(impl):
     w, u, b = (torch.randn(2, 16, generator=g).mul(0.5).requires_grad_() for _ in range(3))
     seed = torch.randn(4, 32, 37, generator=g)
     results = []
-    for x in (base.clone(), base.transpose(1, 2).contiguous().transpose(1, 2)):  # channel-major, channels last
+    channels_last = base.transpose(1, 2).contiguous().transpose(1, 2)
+    for x in (base.clone(), channels_last):
         x.requires_grad_()
         out = fn(x, w, u, b)
         results.append((out, *torch.autograd.grad(out, (x, w, u, b), seed)))
@@ -129,3 +130,27 @@ def test_the_recurrence_kernels_leave_torchs_thread_count_alone():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "1"
+
+
+@pytest.mark.parametrize("key", ["cnn_shallow", "cnn_deep"])
+def test_channels_last_cnn_matches_the_channel_major_modules(key):
+    from motorsweep.models import build_model
+
+    torch.manual_seed(1)
+    model = build_model({"name": key}, 100, out_channels=3).double()
+
+    def channel_major(x):
+        for layer in model.convs:
+            x = layer(x)
+        return model.head(x)
+
+    results = []
+    x = torch.randn(4, 3, 100, dtype=torch.float64, requires_grad=True)
+    for forward in (model.forward, channel_major):
+        model.zero_grad(set_to_none=True)
+        x.grad = None
+        out = forward(x)
+        out.backward(torch.ones_like(out))
+        results.append([out.detach(), x.grad.clone()] + [p.grad.clone() for p in model.parameters()])
+    for a, r in zip(*results, strict=True):
+        torch.testing.assert_close(a, r, rtol=1e-9, atol=1e-11)

@@ -23,6 +23,11 @@ _KINDS = {
 _FOLDED = (nn.ReLU, nn.Tanh, nn.Dropout)
 
 
+def _kind(m: nn.Module) -> str | None:
+    """The row kind of a layer (a subclass such as nhwc.Conv1d is its nn base's kind), None otherwise."""
+    return next((_KINDS[t] for t in type(m).__mro__ if t in _KINDS), None)
+
+
 def _spec(m: nn.Module) -> str:
     """Sizes of a layer in the paper's terms, e.g. "3→32, k=10, s=1"."""
     if isinstance(m, nn.Linear):
@@ -70,12 +75,14 @@ def describe(model: nn.Module, window: int | None = None) -> list[dict]:
                 rows[-1]["then"] = ", ".join(filter(None, (rows[-1]["then"], _activation(m))))
             return
         out = output[0] if isinstance(output, tuple) else output
+        if out.dim() == 4:  # a channels-last (1, C, 1, L) map (`nhwc`)
+            out = out.squeeze(2)
         if isinstance(m, nn.RNN | nn.LSTM) or (isinstance(m, nn.Linear) and out.dim() == 3):
             out = out.transpose(1, 2)  # per-step (1, L, C) -> (1, C, L), the convolutions' convention
         rows.append(
             {
                 "module": names[m],
-                "layer": _KINDS[type(m)],
+                "layer": _kind(m),
                 "size": _spec(m),
                 "then": "",
                 "output": "×".join(str(s) for s in out.shape[1:]),
@@ -85,7 +92,7 @@ def describe(model: nn.Module, window: int | None = None) -> list[dict]:
         )
 
     handles = [
-        m.register_forward_hook(hook) for m in model.modules() if type(m) in _KINDS or isinstance(m, _FOLDED)
+        m.register_forward_hook(hook) for m in model.modules() if _kind(m) or isinstance(m, _FOLDED)
     ]
     was_training = model.training
     try:

@@ -10,10 +10,8 @@ The variants differ only in what each decoder layer receives besides the previou
   (cat[x_n, r_n]); `recurrence: rnn` is nn.RNN (tanh, C_k -> C_k, optionally bidirectional),
   `recurrence: diag` the diagonal bidirectional RNN of `diag_rnn` (shared or per-direction weights).
 
-The parameters live in nn.Conv1d / nn.ConvTranspose1d modules; the forward runs them as 2-D
-convolutions of height 1 on channels-last (NHWC) tensors, where oneDNN's kernels are 15-25 % faster per
-training step than its channel-major 1-D ones, and where a (B, C, 1, L) map is a (B, L, C) array: the
-recurrences read and write it with no transposes.
+The forward runs channels last (`nhwc`): a (B, C, 1, L) map is a (B, L, C) array, which the
+recurrences read and write with no transposes.
 """
 
 from __future__ import annotations
@@ -21,11 +19,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from .cnn import conv_lengths, conv_stack, min_conv_window
 from .diag_rnn import DiagBiRNN
+from .nhwc import ConvTranspose1d, to_nhwc
 
 SKIPS = ("none", "plain", "recurrent")
 RECURRENCES = ("rnn", "diag")
@@ -42,52 +40,6 @@ class RNNSkip(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.rnn(x.transpose(1, 2))[0].transpose(1, 2)
-
-
-def conv_nhwc(conv: nn.Module, x: torch.Tensor) -> torch.Tensor:
-    """An nn.Conv1d / nn.ConvTranspose1d applied to a channels-last (B, C, 1, L) map as a 2-D one."""
-    w, stride = conv.weight.unsqueeze(2), (1, conv.stride[0])
-    if isinstance(conv, nn.ConvTranspose1d):
-        if stride == (1, 1) and conv.in_channels >= 256 and conv.kernel_size[0] <= 5:
-            return _ConvTransposeGemmWeightGrad.apply(x, conv.weight, conv.bias)
-        return F.conv_transpose2d(x, w, conv.bias, stride, output_padding=(0, conv.output_padding[0]))
-    return F.conv2d(x, w, conv.bias, stride)
-
-
-class _ConvTransposeGemmWeightGrad(torch.autograd.Function):
-    """Stride-1 ConvTranspose on a channels-last (B, C, 1, L) map, weight (C, O, k), whose backward
-    computes the weight gradient as one GEMM, x^T (C, B*L) @ im2col(dy) (B*L, O*k): for C >= 256 and
-    k <= 5 that ran at 71-86 % of SGEMM where oneDNN's backward-weights kernel ran at 47-66 % (1 and 2
-    threads); the other layers measured no gain. Forward and input gradient stay oneDNN's."""
-
-    @staticmethod
-    def forward(ctx, x, weight, bias):
-        ctx.save_for_backward(x, weight)
-        ctx.has_bias = bias is not None
-        return F.conv_transpose2d(x, weight.unsqueeze(2), bias)
-
-    @staticmethod
-    def backward(ctx, dy):
-        x, weight = ctx.saved_tensors
-        c, o, k = weight.shape
-        dy = dy.contiguous(memory_format=torch.channels_last)
-        dx = dw = db = None
-        if ctx.needs_input_grad[0]:
-            dx = torch.ops.aten.convolution_backward(
-                dy, x, weight.unsqueeze(2), None, [1, 1], [0, 0], [1, 1], True, [0, 0], 1, [True, False, False]
-            )[0]
-        dyl = dy.squeeze(2).transpose(1, 2)  # (B, L + k - 1, O), contiguous
-        if ctx.needs_input_grad[1]:
-            cols = dyl.unfold(1, k, 1).reshape(-1, o * k)  # (B*L, O*k): y[t + j] took x[t] @ W[:, :, j]
-            dw = (x.squeeze(2).transpose(1, 2).reshape(-1, c).t() @ cols).view(c, o, k)
-        if ctx.has_bias and ctx.needs_input_grad[2]:
-            db = dyl.sum((0, 1))
-        return dx, dw, db
-
-
-def to_nhwc(x: torch.Tensor) -> torch.Tensor:
-    """(B, C, L) -> a channels-last (B, C, 1, L) map."""
-    return x.unsqueeze(2).contiguous(memory_format=torch.channels_last)
 
 
 class EncoderDecoder(nn.Module):
@@ -149,7 +101,7 @@ class EncoderDecoder(nn.Module):
             c_out = channels[k - 1] if k > 0 else out_channels
             # output_padding recovers the lengths that a strided conv's floor division dropped
             pad = lengths[k] - ((lengths[k + 1] - 1) * strides[k] + kernels[k])
-            deconv = nn.ConvTranspose1d(
+            deconv = ConvTranspose1d(
                 c_prev + extra[k], c_out, kernels[k], stride=strides[k], output_padding=pad
             )
             self.decoder.append(nn.Sequential(deconv, nn.ReLU()) if k > 0 else deconv)
@@ -166,8 +118,8 @@ class EncoderDecoder(nn.Module):
             raise ValueError(f"this strided EncoderDecoder was built for W = {self.window}, got {x.shape[2]}")
         feats = []
         x = to_nhwc(x)
-        for layer in self.encoder:  # nn.Sequential(Conv1d, ReLU)
-            x = torch.relu(conv_nhwc(layer[0], x))
+        for conv in self.encoder:
+            x = conv(x)
             feats.append(x)
         if self.skip == "recurrent":
             skips = [rnn(f.squeeze(2)).unsqueeze(2) for rnn, f in zip(self.skips, feats, strict=True)]
@@ -176,10 +128,6 @@ class EncoderDecoder(nn.Module):
         else:
             skips = [None] * len(feats)
         y = feats[-1]
-        for layer, s in zip(self.decoder, reversed(skips), strict=True):
-            y = y if s is None else torch.cat((y, s), dim=1)
-            if isinstance(layer, nn.Sequential):  # ConvTranspose1d, ReLU
-                y = torch.relu(conv_nhwc(layer[0], y))
-            else:  # the output layer
-                y = conv_nhwc(layer, y)
+        for deconv, s in zip(self.decoder, reversed(skips), strict=True):
+            y = deconv(y if s is None else torch.cat((y, s), dim=1))
         return y.squeeze(2).contiguous()

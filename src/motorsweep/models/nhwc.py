@@ -1,0 +1,72 @@
+"""Convolutions of the 1-D models run channels last: Conv1d / ConvTranspose1d (the nn modules, same
+parameters and state_dict) that, given a (B, C, 1, L) map in torch.channels_last (NHWC) memory, run as
+2-D convolutions of height 1.
+
+oneDNN's channels-last kernels ran a training step of the encoder-decoders 15-25 % faster than its
+channel-major 1-D ones (forward at ~95 % of SGEMM against 69-80 %). Given a (B, C, L) tensor they are
+the plain nn modules.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+def to_nhwc(x: torch.Tensor) -> torch.Tensor:
+    """(B, C, L) -> a channels-last (B, C, 1, L) map."""
+    return x.unsqueeze(2).contiguous(memory_format=torch.channels_last)
+
+
+class Conv1d(nn.Conv1d):
+    """nn.Conv1d that also takes a channels-last (B, C, 1, L) map, as a 2-D convolution of height 1."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dim() != 4:
+            return super().forward(x)
+        return F.conv2d(x, self.weight.unsqueeze(2), self.bias, (1, self.stride[0]))
+
+
+class ConvTranspose1d(nn.ConvTranspose1d):
+    """nn.ConvTranspose1d that also takes a channels-last (B, C, 1, L) map (see Conv1d)."""
+
+    def forward(self, x: torch.Tensor, output_size=None) -> torch.Tensor:
+        if x.dim() != 4:
+            return super().forward(x, output_size)
+        if self.stride[0] == 1 and self.in_channels >= 256 and self.kernel_size[0] <= 5:
+            return _ConvTransposeGemmWeightGrad.apply(x, self.weight, self.bias)
+        stride, padding = (1, self.stride[0]), (0, self.output_padding[0])
+        return F.conv_transpose2d(x, self.weight.unsqueeze(2), self.bias, stride, output_padding=padding)
+
+
+class _ConvTransposeGemmWeightGrad(torch.autograd.Function):
+    """Stride-1 ConvTranspose on a channels-last (B, C, 1, L) map, weight (C, O, k), whose backward
+    computes the weight gradient as one GEMM, x^T (C, B*L) @ im2col(dy) (B*L, O*k): for C >= 256 and
+    k <= 5 that ran at 71-86 % of SGEMM where oneDNN's backward-weights kernel ran at 47-66 % (1 and 2
+    threads); the other layers measured no gain. Forward and input gradient stay oneDNN's."""
+
+    @staticmethod
+    def forward(ctx, x, weight, bias):
+        ctx.save_for_backward(x, weight)
+        ctx.has_bias = bias is not None
+        return F.conv_transpose2d(x, weight.unsqueeze(2), bias)
+
+    @staticmethod
+    def backward(ctx, dy):
+        x, weight = ctx.saved_tensors
+        c, o, k = weight.shape
+        dy = dy.contiguous(memory_format=torch.channels_last)
+        dx = dw = db = None
+        if ctx.needs_input_grad[0]:
+            w4, one, zero = weight.unsqueeze(2), [1, 1], [0, 0]
+            dx = torch.ops.aten.convolution_backward(
+                dy, x, w4, None, one, zero, one, True, zero, 1, [True, False, False]
+            )[0]
+        dyl = dy.squeeze(2).transpose(1, 2)  # (B, L + k - 1, O), contiguous
+        if ctx.needs_input_grad[1]:
+            cols = dyl.unfold(1, k, 1).reshape(-1, o * k)  # (B*L, O*k): y[t + j] took x[t] @ W[:, :, j]
+            dw = (x.squeeze(2).transpose(1, 2).reshape(-1, c).t() @ cols).view(c, o, k)
+        if ctx.has_bias and ctx.needs_input_grad[2]:
+            db = dyl.sum((0, 1))
+        return dx, dw, db
