@@ -39,7 +39,9 @@ class RNNSkip(nn.Module):
         self.rnn = nn.RNN(channels, channels, batch_first=True, bidirectional=bidirectional)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.rnn(x.transpose(1, 2))[0].transpose(1, 2)
+        # nn.RNN on CPU returns a time-major tensor viewed batch-first: made batch-major here, the output
+        # is channels last again, so the concatenation and the next convolution stay channels last
+        return self.rnn(x.transpose(1, 2))[0].contiguous().transpose(1, 2)
 
 
 class EncoderDecoder(nn.Module):
