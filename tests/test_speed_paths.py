@@ -154,3 +154,24 @@ def test_channels_last_cnn_matches_the_channel_major_modules(key):
         results.append([out.detach(), x.grad.clone()] + [p.grad.clone() for p in model.parameters()])
     for a, r in zip(*results, strict=True):
         torch.testing.assert_close(a, r, rtol=1e-9, atol=1e-11)
+
+
+@pytest.mark.parametrize("bidirectional", [False, True])
+@pytest.mark.parametrize("length", [1, 2, 23])
+def test_cpu_tanh_rnn_matches_nn_rnn(bidirectional, length):
+    from motorsweep.models import elman
+
+    torch.manual_seed(length)
+    rnn = torch.nn.RNN(12, 12, batch_first=True, bidirectional=bidirectional).double()
+    x = torch.randn(5, length, 12, dtype=torch.float64, requires_grad=True)
+    assert elman.supported(rnn, x)
+    seed = torch.randn(5, length, 24 if bidirectional else 12, dtype=torch.float64)
+    results = []
+    for forward in (lambda: rnn(x)[0], lambda: elman.tanh_rnn(rnn, x)):
+        rnn.zero_grad(set_to_none=True)
+        x.grad = None
+        out = forward()
+        out.backward(seed)
+        results.append([out.detach(), x.grad.clone()] + [p.grad.clone() for p in rnn.parameters()])
+    for a, r in zip(*results, strict=True):
+        torch.testing.assert_close(a, r, rtol=1e-10, atol=1e-12)

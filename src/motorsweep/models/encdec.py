@@ -21,6 +21,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from . import elman
 from .cnn import conv_lengths, conv_stack, min_conv_window
 from .diag_rnn import DiagBiRNN
 from .nhwc import ConvTranspose1d, to_nhwc
@@ -39,9 +40,12 @@ class RNNSkip(nn.Module):
         self.rnn = nn.RNN(channels, channels, batch_first=True, bidirectional=bidirectional)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        # nn.RNN on CPU returns a time-major tensor viewed batch-first: made batch-major here, the output
-        # is channels last again, so the concatenation and the next convolution stay channels last
-        return self.rnn(x.transpose(1, 2))[0].contiguous().transpose(1, 2)
+        x = x.transpose(1, 2)
+        if elman.supported(self.rnn, x):  # CPU: fewer ops per time step (`elman`)
+            return elman.tanh_rnn(self.rnn, x).transpose(1, 2)
+        # nn.RNN's output may be time-major viewed batch-first: made batch-major, it is channels last
+        # again, so the concatenation and the next convolution stay channels last
+        return self.rnn(x)[0].contiguous().transpose(1, 2)
 
 
 class EncoderDecoder(nn.Module):

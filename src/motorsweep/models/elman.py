@@ -1,0 +1,81 @@
+"""A one-layer tanh nn.RNN (the RNN-Skip connections') on CPU with fewer ops per time step.
+
+PyTorch's CPU nn.RNN runs each time step as ATen ops in both passes; its backward adds a dW_hh product
+and accumulations to every step. Here only the recurrence is sequential, two ops per step and pass:
+
+    forward   z_t = P_t + h_{t-1} W_hh^T, h_t = tanh(z_t),   P = x W_ih^T + b_ih + b_hh (one GEMM)
+    backward  dz_t = (dh_t + dz_{t+1} W_hh) * (1 - h_t^2)
+
+and the weight and input gradients are one GEMM each over all steps. Time-major inside, so a step is
+one contiguous (B, H) block. Same parameters and result as the module (tested against it).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torch.autograd.function import once_differentiable
+
+
+class _TanhRNN(torch.autograd.Function):
+    """One direction. x (L, B, C) time-major contiguous; returns h (L, B, H) in time order."""
+
+    @staticmethod
+    def forward(ctx, x, w_ih, w_hh, b_ih, b_hh, reverse: bool):
+        length, n, c = x.shape
+        z = torch.addmm(b_ih + b_hh, x.view(length * n, c), w_ih.t()).view(length, n, -1)
+        order = range(length - 1, -1, -1) if reverse else range(length)
+        w_t, prev = w_hh.t(), None
+        for t in order:  # h_t overwrites z_t in place
+            if prev is not None:
+                torch.addmm(z[t], prev, w_t, out=z[t])  # (not addmm_, which FLOP counters miss)
+            prev = z[t].tanh_()
+        ctx.save_for_backward(x, w_ih, w_hh, z)
+        ctx.reverse = reverse
+        return z
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad):
+        x, w_ih, w_hh, h = ctx.saved_tensors
+        length, n, c = x.shape
+        size = h.shape[2]
+        dz = grad.contiguous(memory_format=torch.contiguous_format).clone()
+        slope = torch.addcmul(torch.ones((), dtype=h.dtype), h, h, value=-1.0)  # 1 - h^2
+        order = range(length) if ctx.reverse else range(length - 1, -1, -1)
+        nxt = None
+        for t in order:
+            if nxt is not None:
+                torch.addmm(dz[t], nxt, w_hh, out=dz[t])
+            nxt = dz[t].mul_(slope[t])
+        # h_{t-1} in this direction's order: the step before in time, or after when it runs backwards
+        now, before = (dz[:-1], h[1:]) if ctx.reverse else (dz[1:], h[:-1])
+        flat = dz.view(length * n, size)
+        dw_hh = now.reshape(-1, size).t() @ before.reshape(-1, size)
+        dw_ih = flat.t() @ x.view(length * n, c)
+        db = flat.sum(0)
+        dx = (flat @ w_ih).view(length, n, c) if ctx.needs_input_grad[0] else None
+        return dx, dw_ih, dw_hh, db, db, None
+
+
+def supported(rnn: nn.Module, x: torch.Tensor) -> bool:
+    """Whether `tanh_rnn` runs this module on this input: CPU, a one-layer tanh nn.RNN with biases."""
+    return (
+        type(rnn) is nn.RNN
+        and x.device.type == "cpu"
+        and rnn.num_layers == 1
+        and rnn.nonlinearity == "tanh"
+        and rnn.bias
+        and rnn.batch_first
+    )
+
+
+def tanh_rnn(rnn: nn.RNN, x: torch.Tensor) -> torch.Tensor:
+    """`rnn(x)[0]` for x (B, L, C), zero initial state; returns (B, L, H * directions), batch-major."""
+    xt = x.transpose(0, 1).contiguous()  # (L, B, C)
+    outs = []
+    for suffix in ("", "_reverse")[: 2 if rnn.bidirectional else 1]:
+        names = (f"{n}_l0{suffix}" for n in ("weight_ih", "weight_hh", "bias_ih", "bias_hh"))
+        outs.append(_TanhRNN.apply(xt, *(getattr(rnn, name) for name in names), suffix != ""))
+    out = outs[0] if len(outs) == 1 else torch.cat(outs, dim=2)
+    return out.transpose(0, 1).contiguous()
