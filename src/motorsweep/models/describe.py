@@ -11,6 +11,7 @@ import torch
 from torch import nn
 
 from .diag_rnn import DiagBiRNN
+from .encdec import RNNSkip
 
 _KINDS = {
     nn.Linear: "Linear",
@@ -26,6 +27,13 @@ _FOLDED = (nn.ReLU, nn.Tanh, nn.Dropout)
 def _kind(m: nn.Module) -> str | None:
     """The row kind of a layer (a subclass such as nhwc.Conv1d is its nn base's kind), None otherwise."""
     return next((_KINDS[t] for t in type(m).__mro__ if t in _KINDS), None)
+
+
+def _layers(model: nn.Module) -> dict[nn.Module, nn.Module]:
+    """Module to hook -> the layer its row describes. An RNN skip connection is hooked as a whole (on CPU
+    its nn.RNN's parameters run without the module's forward, `elman`) and described as its nn.RNN."""
+    wrapped = {m.rnn: m for m in model.modules() if isinstance(m, RNNSkip)}
+    return {wrapped.get(m, m): m for m in model.modules() if _kind(m)}
 
 
 def _spec(m: nn.Module) -> str:
@@ -68,6 +76,7 @@ def describe(model: nn.Module, window: int | None = None) -> list[dict]:
     x = torch.zeros(1, model.in_channels, window, device=param.device, dtype=param.dtype)
     rows: list[dict] = []
     names = {m: n for n, m in model.named_modules()}
+    layers = _layers(model)
 
     def hook(m: nn.Module, _inputs, output) -> None:
         if isinstance(m, _FOLDED):
@@ -79,20 +88,21 @@ def describe(model: nn.Module, window: int | None = None) -> list[dict]:
             out = out.squeeze(2)
         if isinstance(m, nn.RNN | nn.LSTM) or (isinstance(m, nn.Linear) and out.dim() == 3):
             out = out.transpose(1, 2)  # per-step (1, L, C) -> (1, C, L), the convolutions' convention
+        layer = layers[m]
         rows.append(
             {
-                "module": names[m],
-                "layer": _kind(m),
-                "size": _spec(m),
+                "module": names[layer],
+                "layer": _kind(layer),
+                "size": _spec(layer),
                 "then": "",
                 "output": "×".join(str(s) for s in out.shape[1:]),
-                "params": sum(p.numel() for p in m.parameters()),
-                "count": getattr(m, "num_layers", 1),  # a stacked nn.RNN/nn.LSTM is several layers
+                "params": sum(p.numel() for p in layer.parameters()),
+                "count": getattr(layer, "num_layers", 1),  # a stacked nn.RNN/nn.LSTM is several layers
             }
         )
 
     handles = [
-        m.register_forward_hook(hook) for m in model.modules() if _kind(m) or isinstance(m, _FOLDED)
+        m.register_forward_hook(hook) for m in model.modules() if m in layers or isinstance(m, _FOLDED)
     ]
     was_training = model.training
     try:

@@ -41,7 +41,7 @@ class RecurrentNet(nn.Module):
         layers: list[nn.Module] = []
         width = hidden_size
         for size in head:
-            layers += [nn.Linear(width, size), nn.ReLU()]
+            layers += [nn.Linear(width, size), nn.ReLU(inplace=True)]  # as in `feedforward.mlp`
             width = size
         layers.append(nn.Linear(width, out_channels))
         self.head = nn.Sequential(*layers)
