@@ -10,7 +10,8 @@ cat[forward, backward] on the channel axis (the order `nn.RNN(bidirectional=True
 Three implementations of the one recurrence, all (B, C, L) -> (B, 2C, L):
 - `diag_birnn` on CPU: the numba kernels of `diag_kernels`, one compiled pass forward and one backward
   (batch rows in parallel, channels as SIMD lanes; time stays sequential, since tanh admits no exact
-  parallel scan), reading the convolution's output and writing the result with no transposes between.
+  parallel scan), reading the channels-last convolution's output (B, L, C) as it is and writing the
+  result channels last (other layouts are copied once).
 - `diag_birnn_torch`, elsewhere (CUDA): torch ops in a custom autograd Function, two in-place ops per
   time step and direction in both passes (`_DiagBiRecurrence`).
 - `diag_birnn_reference`: plain step by step with autograd, the ground truth for tests and the bench.
