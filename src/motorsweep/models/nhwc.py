@@ -34,7 +34,8 @@ class ConvTranspose1d(nn.ConvTranspose1d):
     def forward(self, x: torch.Tensor, output_size=None) -> torch.Tensor:
         if x.dim() != 4:
             return super().forward(x, output_size)
-        if self.stride[0] == 1 and self.in_channels >= 256 and self.kernel_size[0] <= 5:
+        wide = self.in_channels >= 256 and self.kernel_size[0] <= 5
+        if wide and self.stride[0] == 1 and x.device.type == "cpu":
             return _ConvTransposeGemmWeightGrad.apply(x, self.weight, self.bias)
         stride, padding = (1, self.stride[0]), (0, self.output_padding[0])
         return F.conv_transpose2d(x, self.weight.unsqueeze(2), self.bias, stride, output_padding=padding)
@@ -44,7 +45,8 @@ class _ConvTransposeGemmWeightGrad(torch.autograd.Function):
     """Stride-1 ConvTranspose on a channels-last (B, C, 1, L) map, weight (C, O, k), whose backward
     computes the weight gradient as one GEMM, x^T (C, B*L) @ im2col(dy) (B*L, O*k): for C >= 256 and
     k <= 5 that ran at 71-86 % of SGEMM where oneDNN's backward-weights kernel ran at 47-66 % (1 and 2
-    threads); the other layers measured no gain. Forward and input gradient stay oneDNN's."""
+    threads); the other layers measured no gain. Forward and input gradient stay oneDNN's. CPU only (it
+    measured oneDNN; on CUDA the layer stays cuDNN's, autocast included)."""
 
     @staticmethod
     def forward(ctx, x, weight, bias):
