@@ -1,4 +1,5 @@
-"""Shared fixtures: one tiny dataset per test session, a fresh MLflow store per test."""
+"""Shared fixtures and helpers: one tiny dataset per test session, a fresh MLflow store per test, a run
+configuration composed as Hydra composes it (`compose_run`), the CLI in a subprocess (`run_cli`)."""
 
 from __future__ import annotations
 
@@ -32,6 +33,17 @@ def home(tmp_path_factory) -> Path:
         os.environ.pop("MOTORSWEEP_HOME", None)
     else:
         os.environ["MOTORSWEEP_HOME"] = old
+
+
+def compose_run(overrides: list[str]) -> dict:
+    """The resolved run configuration (`config.resolved`) Hydra composes from conf/ with `overrides`."""
+    from hydra import compose, initialize_config_dir
+
+    from motorsweep import config, paths
+
+    config.register()
+    with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
+        return config.resolved(compose("config", overrides=overrides))
 
 
 @pytest.fixture

@@ -10,11 +10,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 from mlflow import MlflowClient
 from omegaconf import OmegaConf
 
-from motorsweep import config, paths, record
+from conftest import compose_run
+from motorsweep import record
 from motorsweep.signals import TARGETS
 
 CONTRACTS = (Path(__file__).resolve().parents[1] / "docs" / "CONTRACTS.md").read_text()
@@ -69,12 +69,6 @@ def test_every_metric_and_artifact_name_of_the_record_is_documented():
         record.prediction_figure_artifact("{split}"),
     ]
     assert [n for n in names if not documented(n)] == []
-
-
-def compose_run(overrides: list[str]) -> dict:
-    config.register()
-    with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
-        return config.resolved(compose("config", overrides=overrides))
 
 
 @pytest.fixture

@@ -16,23 +16,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 from mlflow.tracking import MlflowClient
 
-from conftest import REPO
-from motorsweep import config, paths
+from conftest import REPO, compose_run
+from motorsweep import config
 from motorsweep.data import DatasetError
 from motorsweep.locks import file_lock, lock_path
 from motorsweep.signals import CHANNELS
 
 FAST = ["dataset=tiny", "trainer=smoke", "eval.max_experiments=1", "eval.step=4", "model=ffnn_shallow",
         "window=20"]
-
-
-def compose_run(overrides: list[str]) -> dict:
-    config.register()
-    with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
-        return config.resolved(compose("config", overrides=overrides))
 
 
 @pytest.fixture

@@ -15,7 +15,7 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 from mlflow import MlflowClient
 
-from conftest import REPO, run_cli
+from conftest import REPO, compose_run, run_cli
 from motorsweep import config, paths
 from motorsweep.train.job import run_job
 
@@ -30,10 +30,7 @@ def _runs(store: str, name: str) -> list:
 
 def test_a_sweep_submits_only_the_jobs_without_a_finished_run(home, store, tmp_path, monkeypatch):
     monkeypatch.setenv("MOTORSWEEP_HOME", str(home))
-    config.register()
-    with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
-        cfg = config.resolved(compose("config", overrides=["model=ffnn_shallow", "window=20", *FAST,
-                                                           f"mlflow.tracking_uri={store}"]))
+    cfg = compose_run(["model=ffnn_shallow", "window=20", *FAST, f"mlflow.tracking_uri={store}"])
     done = run_job(cfg)
     assert done["status"] == "finished"
 

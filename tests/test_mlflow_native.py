@@ -7,18 +7,12 @@ import json
 import mlflow
 import mlflow.pytorch
 import torch
-from hydra import compose, initialize_config_dir
 from mlflow import MlflowClient
 
-from motorsweep import config, paths, tracking
+from conftest import compose_run
+from motorsweep import paths, tracking
 
 FAST = ["dataset=tiny", "trainer=smoke", "eval.max_experiments=1", "eval.step=4"]
-
-
-def compose_run(overrides: list[str]) -> dict:
-    config.register()
-    with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
-        return config.resolved(compose("config", overrides=overrides))
 
 
 def test_a_finished_run_reads_back_with_mlflow_alone_and_registers_as_best(home, store, tmp_path):

@@ -11,9 +11,9 @@ import json
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 
-from motorsweep import config, paths
+from conftest import compose_run
+from motorsweep import config
 from motorsweep.report import load_runs, table2, table3, table4
 from test_report import TARGETS, Store, known
 
@@ -22,9 +22,7 @@ DIAG = "encdec_diag_birnn_skip"
 
 def settings(*overrides: str, precision: str = "cpu/fp32", mode: str = "train") -> dict[str, str]:
     """The `motorsweep.settings` tag of a run composed with `overrides`."""
-    config.register()
-    with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
-        cfg = config.resolved(compose("config", overrides=[*overrides, f"mode={mode}"]))
+    cfg = compose_run([*overrides, f"mode={mode}"])
     return {"motorsweep.settings": json.dumps(config.run_settings(cfg, precision), default=str)}
 
 

@@ -16,17 +16,11 @@ import pytest
 from hydra import compose, initialize_config_dir
 from mlflow.tracking import MlflowClient
 
-from conftest import REPO, run_cli
+from conftest import REPO, compose_run, run_cli
 from motorsweep import config, paths
 from motorsweep.models import MODELS, build_model, family, min_window
 
 FAST = ["dataset=tiny", "trainer=smoke", "eval.max_experiments=1", "eval.step=4"]
-
-
-def compose_run(overrides: list[str]) -> dict:
-    config.register()
-    with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
-        return config.resolved(compose("config", overrides=overrides))
 
 
 def child_runs(uri: str, experiment: str = "motorsweep") -> list:
