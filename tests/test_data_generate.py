@@ -70,12 +70,13 @@ def test_seeds_and_splits_are_deterministic():
     seeds = [experiment_seed(0, i) for i in range(300)]
     assert len(set(seeds)) == 300 and seeds == [experiment_seed(0, i) for i in range(300)]
     assert experiment_seed(1, 0) != seeds[0]
-    labels = assign_splits(300, SplitFractions(), seed=0)
-    assert labels == assign_splits(300, SplitFractions(), seed=0) != assign_splits(300, SplitFractions(), 1)
+    paper_split = SplitFractions(0.7, 0.15, 0.15)  # conf/dataset/sim.yaml's
+    labels = assign_splits(300, paper_split, seed=0)
+    assert labels == assign_splits(300, paper_split, seed=0) != assign_splits(300, paper_split, 1)
     assert [labels.count(s) for s in ("train", "val", "test")] == [210, 45, 45]
     paper = assign_splits(300, SplitFractions(0.7, 0.3, 0.0), seed=0)
     assert [paper.count(s) for s in ("train", "val", "test")] == [210, 90, 0]
-    counts = {n: [assign_splits(n, SplitFractions(), 0).count(s) for s in ("train", "val", "test")]
+    counts = {n: [assign_splits(n, paper_split, 0).count(s) for s in ("train", "val", "test")]
               for n in (1, 2, 3, 8, 24)}
     assert counts == {1: [1, 0, 0], 2: [1, 1, 0], 3: [1, 1, 1], 8: [6, 1, 1], 24: [16, 4, 4]}
 
@@ -207,6 +208,31 @@ def test_named_configs_have_the_documented_sizes():
     assert 2 <= sizes["cpu"].n_experiments * sizes["cpu"].duration_s / 3600 <= 8
     assert sizes["tiny"].n_experiments * sizes["tiny"].duration_s <= 600
     assert load_dataset_config("tiny", {"n_experiments": 4}).n_experiments == 4
+
+
+def test_dataset_files_list_every_key_of_their_dataclass():
+    """The values live in conf/dataset/ alone (the dataclasses have no defaults): every file spells every
+    key of its kind's dataclass, nested ones included, and a mapping that leaves keys out takes its
+    kind's file's values."""
+    import dataclasses
+
+    from omegaconf import OmegaConf
+
+    from motorsweep import paths
+    from motorsweep.data.generate import KINDS, dataset_config
+
+    def keys(node, typed, where):
+        if dataclasses.is_dataclass(typed):
+            assert set(node) == {f.name for f in dataclasses.fields(typed)}, where
+            for f in dataclasses.fields(typed):
+                keys(node[f.name], getattr(typed, f.name), f"{where}.{f.name}")
+
+    for file in sorted((paths.CONF_DIR / "dataset").glob("*.yaml")):
+        node = OmegaConf.to_container(OmegaConf.load(file))
+        keys(node, dataset_config(node), file.name)
+    for kind, entry in KINDS.items():
+        assert entry.defaults == kind and dataset_config({"kind": kind}) == load_dataset_config(kind)
+    assert dataset_config({"kind": "sim", "n_experiments": 2}).split == load_dataset_config("sim").split
 
 
 def test_parallel_jobs_generate_a_dataset_once(small, tmp_path):

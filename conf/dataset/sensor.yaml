@@ -44,4 +44,4 @@ sensors:
   spikes: {enabled: true, probability: 2.0e-4, amplitude: {i_d: 4.0, i_q: 4.0, omega_r: 20.0, torque: 8.0}}
 sim:                       # overrides of motorsweep.sim's SimConfig
   logging: {mode: average}  # 4-ms means of the chain's 4-kHz samples, as the simulator logs (sample: the last one)
-  load: {clip_fraction: 0.9}
+  load: {clip_fraction: 0.9}  # under the drive's limit: an overhauling load cannot take over the weaker plant

@@ -13,13 +13,14 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime as _dt
+import functools
 import hashlib
 import json
 import shutil
 import sys
 import time
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -49,31 +50,36 @@ from motorsweep.signals import CHANNELS, DESCRIPTIONS, SAMPLE_RATE_HZ, UNITS
 # Typed configs
 
 
+# The dataclasses type the keys; the values are in conf/dataset/*.yaml (the kind's own file fills what a
+# mapping leaves out: `dataset_config`), as the models' are in conf/model/.
+
+
 @dataclass
 class SplitFractions:
     """Fractions of the experiments in each split (by experiment, never by time)."""
 
-    train: float = 0.70
-    val: float = 0.15
-    test: float = 0.15
+    train: float
+    val: float
+    test: float
 
 
 @dataclass
 class SimDatasetConfig:
     """A simulated dataset: `n_experiments` runs of `duration_s` seconds each (docs/reference.md §2)."""
 
-    name: str = "sim"
-    kind: str = "sim"
-    n_experiments: int = 300
-    duration_s: float = 1200.0  # per experiment, seconds
-    seed: int = 0  # experiment seeds and the split derive from it
-    split: SplitFractions = field(default_factory=SplitFractions)
-    chunk_experiments: int = 10  # experiments simulated per call (memory ~ chunk x T x C x 4 bytes)
-    sim: dict[str, Any] = field(default_factory=dict)  # overrides of motorsweep.sim's SimConfig
+    name: str
+    kind: str  # sim
+    n_experiments: int
+    duration_s: float  # per experiment, seconds
+    seed: int  # experiment seeds and the split derive from it
+    split: SplitFractions
+    chunk_experiments: int  # experiments simulated per call (memory ~ chunk x T x C x 4 bytes)
+    sim: dict[str, Any]  # overrides of motorsweep.sim's SimConfig (its dataclass defaults)
 
 
 def dataset_config(cfg: Mapping | DictConfig | SimDatasetConfig) -> SimDatasetConfig:
-    """A typed, checked dataset config from a mapping (a Hydra node, a dict or a config object).
+    """A typed, checked dataset config from a mapping (a Hydra node, a dict or a config object); the keys
+    it leaves out come from its kind's file (`Kind.defaults`: conf/dataset/sim.yaml for kind sim).
 
     Raises DatasetConfigError (one line, naming the key) on an unknown key, a wrong type or an
     impossible value.
@@ -84,8 +90,10 @@ def dataset_config(cfg: Mapping | DictConfig | SimDatasetConfig) -> SimDatasetCo
     if kind not in KINDS:
         raise DatasetConfigError(f"dataset.kind={kind!r} is not available; kinds are {', '.join(KINDS)}")
     schema = KINDS[kind].schema
+    if KINDS[kind].check_mapping is not None:
+        KINDS[kind].check_mapping(cfg)
     try:
-        merged = OmegaConf.merge(OmegaConf.structured(schema), cfg)
+        merged = OmegaConf.merge(OmegaConf.structured(schema), _defaults(KINDS[kind].defaults), cfg)
         out = OmegaConf.to_object(merged)
     except OmegaConfBaseException as e:
         key = f"dataset.{e.full_key}" if getattr(e, "full_key", None) else "dataset"
@@ -99,6 +107,16 @@ def dataset_config(cfg: Mapping | DictConfig | SimDatasetConfig) -> SimDatasetCo
 
 def _fields(schema) -> list[str]:
     return [f.name for f in dataclasses.fields(schema)]
+
+
+@functools.cache
+def _defaults_file(name: str) -> str:
+    return (Path(paths.CONF_DIR) / "dataset" / f"{name}.yaml").read_text()
+
+
+def _defaults(name: str) -> DictConfig:
+    """conf/dataset/NAME.yaml (read once): the values a kind's config takes where a mapping is silent."""
+    return OmegaConf.create(_defaults_file(name))
 
 
 def available_datasets(conf_dir: Path | None = None) -> list[str]:
@@ -259,22 +277,27 @@ class Kind:
     produce yields (index, seed, array (T, C)) and generate() labels it with assign_splits(); or
     (index, seed, array, split, meta) when the kind labels its own experiments (meta: extra manifest
     keys of that experiment, e.g. its source file). size gives (experiments, seconds each) for the
-    progress line when the config has no n_experiments / duration_s.
+    progress line when the config has no n_experiments / duration_s. defaults: the conf/dataset/ file
+    whose values fill the keys a mapping of this kind leaves out (the schema has no defaults);
+    check_mapping: checks of the mapping that typing would answer less clearly (a key with no defaults).
     """
 
     schema: type
+    defaults: str
     validate: Callable[[Any], None]
     describe: Callable[[Any], dict]  # everything that shapes the bytes (hashed, stored in the manifest)
     produce: Callable[[Any, Callable[[int], None]], Iterator[tuple]]
     size: Callable[[Any], tuple[int, float]] | None = None
+    check_mapping: Callable[[Any], None] | None = None
 
 
 KINDS: dict[str, Kind] = {
-    "sim": Kind(SimDatasetConfig, _validate_sim, _describe_sim, _produce_sim),
+    "sim": Kind(SimDatasetConfig, "sim", _validate_sim, _describe_sim, _produce_sim),
     # docs/reference.md §3
-    "recordings": Kind(recordings.RecordingsDatasetConfig, recordings.validate, recordings.describe,
-                       recordings.produce, recordings.size),
-    "sensor": Kind(sensor.SensorDatasetConfig, sensor.validate, sensor.describe, sensor.produce, sensor.size),
+    "recordings": Kind(recordings.RecordingsDatasetConfig, "recordings", recordings.validate,
+                       recordings.describe, recordings.produce, recordings.size, recordings.check_channels),
+    "sensor": Kind(sensor.SensorDatasetConfig, "sensor", sensor.validate, sensor.describe, sensor.produce,
+                   sensor.size),
 }
 
 

@@ -37,7 +37,7 @@ import csv
 import dataclasses
 import math
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -58,18 +58,18 @@ FORMATS = (".mat", ".csv", ".parquet")
 # Config
 
 
+# The dataclasses type the keys; the values are in conf/dataset/recordings.yaml (dataset_config fills
+# what a mapping leaves out from it).
+
+
 @dataclass
 class ChannelSource:
     """Where one stored channel comes from: stored = raw * scale + offset (stored units: signals.UNITS)."""
 
-    column: str | None = None  # source column; None only for speed_ref / load_ref (then refs_fill)
-    scale: float = 1.0
-    offset: float = 0.0
-    time: str | None = None  # this channel's own time column (None: the main time base)
-
-
-def _default_columns() -> dict[str, ChannelSource]:
-    return {c: ChannelSource(column=c if c in REQUIRED else None) for c in CHANNELS}
+    column: str | None  # source column; None only for speed_ref / load_ref (then refs_fill)
+    scale: float
+    offset: float
+    time: str | None  # this channel's own time column (None: the main time base)
 
 
 @dataclass
@@ -77,28 +77,28 @@ class FinetuneSplit:
     """The paper's split of real data, by experiment: finetune (stored as `train`) and test; `val` is
     the last `val_tail` of each fine-tune experiment (in time)."""
 
-    finetune: float = 0.2
-    test: float = 0.8
-    val_tail: float = 0.2
+    finetune: float
+    test: float
+    val_tail: float
 
 
 @dataclass
 class RecordingsDatasetConfig:
-    name: str = "recordings"
-    kind: str = "recordings"
-    path: str = "recordings"  # folder of the files; relative: to the motorsweep root ($MOTORSWEEP_HOME)
-    glob: str = "*"  # which files of the folder (every match must be a readable recording)
-    sample_rate_hz: float = SAMPLE_RATE_HZ  # declared rate of the main time base, Hz
-    rate_tolerance: float = 0.05  # relative difference of measured and declared rate that is an error
-    max_gap: float = 3.0  # a time step longer than this many median steps is a gap: an error
-    time_column: str | None = None  # main time column (None: samples at sample_rate_hz from t = 0)
-    time_scale: float = 1.0  # every time column x this = seconds
-    mat_struct: str | None = None  # .mat: read the fields of this struct variable instead of variables
-    csv_delimiter: str = ","
-    refs_fill: str = "copy"  # speed_ref / load_ref without a column: "copy" (omega_r, torque) or "zero"
-    columns: dict[str, ChannelSource] = field(default_factory=_default_columns)
-    seed: int = 0  # the split's shuffle
-    split: FinetuneSplit = field(default_factory=FinetuneSplit)
+    name: str
+    kind: str  # recordings
+    path: str  # folder of the files; relative: to the motorsweep root ($MOTORSWEEP_HOME)
+    glob: str  # which files of the folder (every match must be a readable recording)
+    sample_rate_hz: float  # declared rate of the main time base, Hz
+    rate_tolerance: float  # relative difference of measured and declared rate that is an error
+    max_gap: float  # a time step longer than this many median steps is a gap: an error
+    time_column: str | None  # main time column (None: samples at sample_rate_hz from t = 0)
+    time_scale: float  # every time column x this = seconds
+    mat_struct: str | None  # .mat: read the fields of this struct variable instead of variables
+    csv_delimiter: str
+    refs_fill: str  # speed_ref / load_ref without a column: "copy" (omega_r, torque) or "zero"
+    columns: dict[str, ChannelSource]  # every channel of signals.CHANNELS
+    seed: int  # the split's shuffle
+    split: FinetuneSplit
 
 
 def validate_split(split: FinetuneSplit) -> None:
@@ -109,6 +109,13 @@ def validate_split(split: FinetuneSplit) -> None:
         )
     if not 0 <= split.val_tail < 1:
         raise DatasetConfigError(f"dataset.split.val_tail={split.val_tail}: must be in [0, 1)")
+
+
+def check_channels(mapping) -> None:
+    """Channel names in `columns` of the mapping, before it is typed (an unknown one has no defaults)."""
+    unknown = sorted(set(mapping.get("columns") or {}) - set(CHANNELS))
+    if unknown:
+        raise DatasetConfigError(f"dataset.columns has {unknown}; channels are {', '.join(CHANNELS)}")
 
 
 def validate(cfg: RecordingsDatasetConfig) -> None:
@@ -125,9 +132,6 @@ def validate(cfg: RecordingsDatasetConfig) -> None:
         raise DatasetConfigError(f"dataset.rate_tolerance={cfg.rate_tolerance}: must be in (0, 1)")
     if cfg.refs_fill not in ("copy", "zero"):
         raise DatasetConfigError(f"dataset.refs_fill={cfg.refs_fill!r}: must be 'copy' or 'zero'")
-    unknown = sorted(set(cfg.columns) - set(CHANNELS))
-    if unknown:
-        raise DatasetConfigError(f"dataset.columns has {unknown}; channels are {', '.join(CHANNELS)}")
     for ch in REQUIRED:
         src = cfg.columns.get(ch)
         if src is None or not src.column:

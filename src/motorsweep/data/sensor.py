@@ -2,7 +2,7 @@
 real 4 kW motor, made by the simulator with a mismatched plant and a test bench's measurement chain.
 
 The stages, in the fixed order the numbers are made (`STAGES`); each has ``enabled`` and the parameters
-of its dataclass below (conf/dataset/sensor.yaml lists them all, with the dataset's values):
+of its dataclass below (which types them; their values are in conf/dataset/sensor.yaml):
   in the plant (motorsweep.sim's hooks)        1 motor, 2 thermal, 3 dead_time
   on the drive's 4-kHz samples                 4 current_sensors, 5 current_noise, 6 current_adc,
                                                7 speed_encoder, 8 torque
@@ -18,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -45,118 +45,116 @@ U_D, U_Q = CHANNELS.index("u_d"), CHANNELS.index("u_q")
 class MotorMismatch:
     """Stage 1: the "real" motor, relative to the nominal one (factor ranges, drawn once)."""
 
-    enabled: bool = True
-    rs: list[float] = field(default_factory=lambda: [0.8, 1.2])
-    rr: list[float] = field(default_factory=lambda: [0.7, 1.3])
-    lm: list[float] = field(default_factory=lambda: [0.9, 1.1])
-    j: list[float] = field(default_factory=lambda: [0.5, 3.0])  # log-uniform
-    friction_viscous_max: float = 0.004  # N*m per mechanical rad/s
-    friction_coulomb_max: float = 0.4  # N*m
-    saturation: bool = False  # main-flux saturation of the plant (sim.MotorParams)
+    enabled: bool
+    rs: list[float]
+    rr: list[float]
+    lm: list[float]
+    j: list[float]  # log-uniform
+    friction_viscous_max: float  # N*m per mechanical rad/s
+    friction_coulomb_max: float  # N*m
+    saturation: bool  # main-flux saturation of the plant (sim.MotorParams)
 
 
 @dataclass
 class Thermal:
     """Stage 2: lumped winding temperature -> Rs, Rr (given at 20 degC)."""
 
-    enabled: bool = True
-    temp_start_c: float = 30.0  # the session's first experiment starts here
-    temp_ambient_c: float = 25.0
-    tau_s: float = 900.0  # thermal time constant of the winding, s
-    r_k_per_w: float = 0.15  # steady-state rise per watt of copper loss (rated ~500 W -> ~75 K)
-    chain: bool = True  # each experiment starts at the previous one's final temperature
+    enabled: bool
+    temp_start_c: float  # the session's first experiment starts here
+    temp_ambient_c: float
+    tau_s: float  # thermal time constant of the winding, s
+    r_k_per_w: float  # steady-state rise per watt of copper loss (rated ~500 W -> ~75 K)
+    chain: bool  # each experiment starts at the previous one's final temperature
 
 
 @dataclass
 class DeadTime:
     """Stage 3: inverter dead-time voltage error (in the plant; the log keeps the command)."""
 
-    enabled: bool = True
-    voltage_v: float = 4.0  # per phase, ~ t_dead x f_pwm x V_dc (1 us x 8 kHz x 566 V = 4.5 V)
-    band_a: float = 0.2  # phase current over which the error's sign is smoothed, A
+    enabled: bool
+    voltage_v: float  # per phase, ~ t_dead x f_pwm x V_dc (1 us x 8 kHz x 566 V = 4.5 V)
+    band_a: float  # phase current over which the error's sign is smoothed, A
 
 
 @dataclass
 class Operating:
     """The test bench's operating conditions (speeds electrical Hz, loads fractions of Tn)."""
 
-    speed_min_hz: float = 10.0
-    speed_max_hz: float = 68.0
-    n_sweeps: int = 2  # the last n_sweeps experiments sweep the speed, the others hold one
-    sweep_period_s: float = 40.0  # min -> max -> min
-    load_levels: list[float] = field(default_factory=lambda: [0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.2])
-    load_ramp_s: float = 0.5
-    start_ramp_s: float = 2.0  # from standstill to the first speed
-    constant_power_above_hz: float = 50.0  # above it a load plateau is scaled by f_base / f
+    speed_min_hz: float
+    speed_max_hz: float
+    n_sweeps: int  # the last n_sweeps experiments sweep the speed, the others hold one
+    sweep_period_s: float  # min -> max -> min
+    load_levels: list[float]
+    load_ramp_s: float
+    start_ramp_s: float  # from standstill to the first speed
+    constant_power_above_hz: float  # above it a load plateau is scaled by f_base / f
 
 
 @dataclass
 class CurrentSensors:
     """Stage 4: per-phase gain error and offset (drawn once unless given)."""
 
-    enabled: bool = True
-    gain_error_max: float = 0.02  # g_x ~ U(-max, max)
-    offset_max_a: float = 0.1  # o_x ~ U(-max, max), A
-    gains: list[float] | None = None  # explicit (g_a, g_b, g_c) instead of drawn
-    offsets_a: list[float] | None = None  # explicit (o_a, o_b, o_c), A
+    enabled: bool
+    gain_error_max: float  # g_x ~ U(-max, max)
+    offset_max_a: float  # o_x ~ U(-max, max), A
+    gains: list[float] | None  # explicit (g_a, g_b, g_c) instead of drawn
+    offsets_a: list[float] | None  # explicit (o_a, o_b, o_c), A
 
 
 @dataclass
 class CurrentNoise:
     """Stage 5: white noise per phase."""
 
-    enabled: bool = True
-    sigma_a: float = 0.03
+    enabled: bool
+    sigma_a: float
 
 
 @dataclass
 class CurrentAdc:
     """Stage 6: quantisation over +-range_a."""
 
-    enabled: bool = True
-    bits: int = 12
-    range_a: float = 30.0
+    enabled: bool
+    bits: int
+    range_a: float
 
 
 @dataclass
 class SpeedEncoder:
     """Stage 7: incremental encoder + noise (electrical rad/s)."""
 
-    enabled: bool = True
-    counts_per_rev: int = 4096  # 1024 lines x 4 edges
-    noise_rad_s: float = 0.2
+    enabled: bool
+    counts_per_rev: int  # 1024 lines x 4 edges
+    noise_rad_s: float
 
 
 @dataclass
 class TorqueSignal:
     """Stage 8: where the logged torque comes from."""
 
-    enabled: bool = True
-    source: str = "estimate"  # "estimate" (drive, nominal model) or "meter"
-    meter_bandwidth_hz: float = 50.0
-    meter_offset_nm: float = 0.2
-    meter_noise_nm: float = 0.1
+    enabled: bool
+    source: str  # "estimate" (drive, nominal model) or "meter"
+    meter_bandwidth_hz: float
+    meter_offset_nm: float
+    meter_noise_nm: float
 
 
 @dataclass
 class Spikes:
     """Stage 9: sparse bounded outliers on the listed channels."""
 
-    enabled: bool = True
-    probability: float = 2e-4  # per sample and channel
-    amplitude: dict[str, float] = field(
-        default_factory=lambda: {"i_d": 4.0, "i_q": 4.0, "omega_r": 20.0, "torque": 8.0}
-    )
+    enabled: bool
+    probability: float  # per sample and channel
+    amplitude: dict[str, float]  # per channel, in its units
 
 
 @dataclass
 class SensorStages:
-    current_sensors: CurrentSensors = field(default_factory=CurrentSensors)
-    current_noise: CurrentNoise = field(default_factory=CurrentNoise)
-    current_adc: CurrentAdc = field(default_factory=CurrentAdc)
-    speed_encoder: SpeedEncoder = field(default_factory=SpeedEncoder)
-    torque: TorqueSignal = field(default_factory=TorqueSignal)
-    spikes: Spikes = field(default_factory=Spikes)
+    current_sensors: CurrentSensors
+    current_noise: CurrentNoise
+    current_adc: CurrentAdc
+    speed_encoder: SpeedEncoder
+    torque: TorqueSignal
+    spikes: Spikes
 
 
 STAGES = (
@@ -172,26 +170,20 @@ STAGES = (
 )  # the fixed order (module docstring)
 
 
-def _default_sim() -> dict[str, Any]:
-    # a load clip below the drive's nominal limit keeps an overhauling load from taking over a plant
-    # weaker than the drive believes
-    return {"load": {"clip_fraction": 0.9}}
-
-
 @dataclass
 class SensorDatasetConfig:
-    name: str = "sensor"
-    kind: str = "sensor"
-    seed: int = 0  # the motor, the sensors, the load orders, the noise and the split derive from it
-    n_experiments: int = 10
-    duration_s: float = 120.0
-    split: FinetuneSplit = field(default_factory=FinetuneSplit)
-    motor: MotorMismatch = field(default_factory=MotorMismatch)
-    thermal: Thermal = field(default_factory=Thermal)
-    dead_time: DeadTime = field(default_factory=DeadTime)
-    operating: Operating = field(default_factory=Operating)
-    sensors: SensorStages = field(default_factory=SensorStages)
-    sim: dict[str, Any] = field(default_factory=_default_sim)  # overrides of motorsweep.sim's SimConfig
+    name: str
+    kind: str  # sensor
+    seed: int  # the motor, the sensors, the load orders, the noise and the split derive from it
+    n_experiments: int
+    duration_s: float
+    split: FinetuneSplit
+    motor: MotorMismatch
+    thermal: Thermal
+    dead_time: DeadTime
+    operating: Operating
+    sensors: SensorStages
+    sim: dict[str, Any]  # overrides of motorsweep.sim's SimConfig
 
 
 def _sim():
