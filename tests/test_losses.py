@@ -157,10 +157,12 @@ def test_shape_mismatch_names_the_shapes(pred_shape, y_shape):
         assert str(tuple(pred_shape)) in msg or str(tuple(y_shape)) in msg
 
 
-def test_yaml_configs_load_and_match_dataclass_defaults():
+def test_yaml_configs_are_the_defaults():
+    # the dataclasses have no defaults: a mapping's missing options come from conf/loss/<name>.yaml
     for name, cls in (("mse", MSEConfig), ("tv_mse", TVMSEConfig)):
         cfg = OmegaConf.load(CONF_DIR / "loss" / f"{name}.yaml")
-        assert loss_config(cfg) == cls()
+        assert loss_config(cfg) == loss_config({"name": name}) and isinstance(loss_config(cfg), cls)
+    assert loss_config({"name": "tv_mse", "floor": 0.5}) == TVMSEConfig("tv_mse", 0.5, True)
     fn = make_loss(OmegaConf.load(CONF_DIR / "loss" / "tv_mse.yaml"))
     assert fn.func is tv_mse and fn.keywords == {"floor": 0.01, "normalise": True}
     raw = make_loss({"name": "tv_mse", "floor": 0, "normalise": False})

@@ -23,6 +23,8 @@ import torch
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from motorsweep import paths
+
 LossFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 
@@ -196,20 +198,24 @@ def whole_set_value(numerator: float, denominator: float) -> float:
 # ---------------------------------------------------------------------------------------------------------
 
 
+# The dataclasses type the keys; the values are in conf/loss/<name>.yaml (loss_config fills from there
+# what a mapping leaves out), as the models' are in conf/model/.
+
+
 @dataclass
 class MSEConfig:
     """``conf/loss/mse.yaml``: plain mean squared error, no options."""
 
-    name: str = "mse"
+    name: str
 
 
 @dataclass
 class TVMSEConfig:
-    """``conf/loss/tv_mse.yaml``: see `tv_mse` for the formula and why these defaults."""
+    """``conf/loss/tv_mse.yaml``: see `tv_mse` for the formula and why its values."""
 
-    name: str = "tv_mse"
-    floor: float = 0.01  # lower bound of a window's TV weight, normalised target units
-    normalise: bool = True  # divide the weights by their batch mean (loss keeps mse's scale)
+    name: str
+    floor: float  # lower bound of a window's TV weight, normalised target units
+    normalise: bool  # divide the weights by their batch mean (loss keeps mse's scale)
 
 
 @dataclass(frozen=True)
@@ -225,11 +231,17 @@ LOSSES: dict[str, _LossEntry] = {
 }
 
 
+@functools.cache
+def _defaults(name: str) -> dict:
+    """conf/loss/<name>.yaml as a plain dict, read once."""
+    return OmegaConf.to_container(OmegaConf.load(paths.CONF_DIR / "loss" / f"{name}.yaml"))
+
+
 def loss_config(loss_cfg: Mapping[str, Any] | Any) -> MSEConfig | TVMSEConfig:
     """Validate ``loss_cfg`` (mapping, DictConfig or one of the config dataclasses) into its typed config.
 
-    Missing options take the dataclass defaults; an unknown loss name, an unknown key or a wrong type
-    raises ``ValueError`` naming it and what is allowed.
+    Missing options take the values of ``conf/loss/<name>.yaml``; an unknown loss name, an unknown key or
+    a wrong type raises ``ValueError`` naming it and what is allowed.
     """
     if dataclasses.is_dataclass(loss_cfg) and not isinstance(loss_cfg, type):
         loss_cfg = dataclasses.asdict(loss_cfg)
@@ -248,7 +260,7 @@ def loss_config(loss_cfg: Mapping[str, Any] | Any) -> MSEConfig | TVMSEConfig:
             f"allowed keys: {', '.join(allowed)}"
         )
     try:
-        merged = OmegaConf.merge(OmegaConf.structured(cls), raw)
+        merged = OmegaConf.merge(OmegaConf.structured(cls), _defaults(name), raw)
     except OmegaConfBaseException as e:  # wrong type, e.g. floor: "a lot"
         raise ValueError(f"invalid loss config {name!r}: {e}") from e
     cfg = OmegaConf.to_object(merged)
