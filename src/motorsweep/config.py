@@ -4,8 +4,9 @@ Hydra merges the YAML onto these dataclasses, so a misspelt top-level key or a w
 start-up. `validate(cfg)` then checks every value against what is allowed (ranges, choices, keys
 added with Hydra's `+`, a window too short for the model, the dataset's own checks, the store) and
 raises `ConfigError` naming key, value and what is allowed. It imports neither torch nor mlflow, so
-a wrong command answers in about a second. The `model` and `loss` groups are typed by their own
-modules (each model and loss has its own dataclass), checked by `validate_groups()` (imports torch).
+a wrong command answers in about a second. The `model`, `loss` and `dataset` groups are typed by their
+own modules (each model family, loss and dataset kind has its own dataclass): the dataset by `validate`,
+the model and loss by `validate_groups()` (imports torch).
 """
 
 from __future__ import annotations
@@ -84,6 +85,9 @@ class DebugConfig:
 
 @dataclass
 class RunConfig:
+    # Mappings: each option has its own dataclass (a model family's, a loss's, a dataset kind's) and
+    # OmegaConf types no union of dataclasses. Typed where used: models.model_config (build_model,
+    # min_window), losses.loss_config (make_loss), data.dataset_config (ensure_dataset, validate).
     model: Any = None
     loss: Any = None
     dataset: Any = None
@@ -353,9 +357,10 @@ _UNSHAPING = (
 
 
 def typed(cfg: dict) -> RunConfig:
-    """The typed view of a resolved run configuration (`resolved(...)`), made once where a job starts:
-    the schema's defaults filled in, every value of its field's type (else an OmegaConf error naming the
-    key). model, loss and dataset stay plain mappings: their own modules type them."""
+    """The typed view of a resolved run configuration (`resolved(...)`), made once where a job starts
+    (`run_job`, the one function every job runs, whoever launched it): the schema's defaults filled in,
+    every value of its field's type (else an OmegaConf error naming the key). model, loss and dataset stay
+    the mappings Hydra composed (see RunConfig): a run's identity hashes them as composed."""
     return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(RunConfig), cfg))
 
 
