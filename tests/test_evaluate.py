@@ -117,3 +117,43 @@ def test_a_constant_offset_is_scored_in_physical_units(mode):
     assert m["r2"] == pytest.approx(1 - offset_a**2 / scored.var(), rel=1e-4)
     smape = 100 * np.mean(offset_a / (np.abs(scored + offset_a) + np.abs(scored)))
     assert m["smape"] == pytest.approx(smape, rel=1e-3)
+
+
+# ---- the fast paths give the reference's predictions --------------------------------------------------
+
+
+@pytest.mark.parametrize("key,W,out", [("cnn_shallow", 52, 1), ("cnn_shallow", 100, 3), ("cnn_deep", 77, 1),
+                                       ("cnn_deep", 200, 2), ("rnn_shallow", 5, 1), ("rnn_deep", 150, 3),
+                                       ("lstm_shallow", 20, 1), ("lstm_deep", 101, 2)])
+@pytest.mark.parametrize("step", [1, 3])
+def test_the_fast_paths_predict_what_the_whole_model_predicts_window_by_window(key, W, out, step):
+    from motorsweep.models import build_model, default_config
+
+    torch.manual_seed(0)
+    model = build_model(default_config(key), W, 3, out)
+    T = 2000 + W
+    x = np.random.default_rng(1).uniform(-1, 1, (T, 3)).astype(np.float32)
+    steps = scored_steps(T, margin=100, step=step)
+    ref = predict_experiment(model, x, W, steps, torch.device("cpu"), batch_size=256, fast=False)
+    got = predict_experiment(model, x, W, steps, torch.device("cpu"), batch_size=256)
+    assert got.shape == ref.shape == (len(steps), out)
+    np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-5 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 64, 10_000])
+def test_the_convnet_path_is_the_same_across_its_chunks_and_phases(chunk):
+    from motorsweep.models import build_model, default_config
+    from motorsweep.train.evaluate import _predict_convnet, convnet_plan
+
+    torch.manual_seed(0)
+    W = 70
+    model = build_model(default_config("cnn_deep"), W, 3, 1).eval()
+    plan = convnet_plan(model)
+    assert plan is not None and plan.phases == 6  # strides 3, 2, 1, 1
+    T = 700
+    x = torch.as_tensor(np.random.default_rng(2).uniform(-1, 1, (3, T)).astype(np.float32))
+    first, n = 13, T - W - 13 + 1  # every window from start 13 to the last one that fits
+    with torch.inference_mode():
+        ref = model(x.unfold(1, W, 1).permute(1, 0, 2)[first : first + n])
+        got = _predict_convnet(model, plan, x, W, first, n, chunk=chunk)
+    np.testing.assert_allclose(got.numpy(), ref.numpy(), rtol=1e-4, atol=1e-6)

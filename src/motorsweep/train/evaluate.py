@@ -43,7 +43,7 @@ def scored_steps(n_samples: int, margin: int, step: int) -> np.ndarray:
     return np.arange(margin, n_samples - margin, step)
 
 
-@torch.no_grad()
+@torch.inference_mode()
 def predict_experiment(
     model: torch.nn.Module,
     x: np.ndarray,
@@ -51,10 +51,16 @@ def predict_experiment(
     steps: np.ndarray,
     device: torch.device,
     batch_size: int = 2048,
+    fast: bool = True,
 ) -> np.ndarray:
     """Normalised predictions at `steps` for one experiment.
 
     x: (T, C_in) normalised inputs. Returns (len(steps), C_out).
+
+    fast=False runs the whole model on every window it scores (the reference). fast=True (the default)
+    gives the same predictions, within float32 rounding, with less work where the model's structure
+    allows: a ConvNet's convolutions are computed once over the experiment (`_predict_convnet`) and a
+    RecurrentNet's per-step head only where a step is scored (`_predict_recurrent`).
     """
     model.eval()
     xt = torch.as_tensor(np.ascontiguousarray(x.T), dtype=torch.float32, device=device)  # (C_in, T)
@@ -70,6 +76,8 @@ def predict_experiment(
                 f"window={window} does not fit around the scored steps (eval.margin must be at "
                 f"least {window - half})"
             )
+        if fast and (plan := convnet_plan(model)) is not None and np.all(np.diff(starts) == 1):
+            return _predict_convnet(model, plan, xt, window, int(starts[0]), len(starts)).cpu().numpy()
         outs = [
             model(views[torch.as_tensor(starts[i : i + batch_size], device=device)]).float()
             for i in range(0, len(starts), batch_size)
@@ -86,12 +94,105 @@ def predict_experiment(
     nearest = np.where(np.abs(centres[left] - steps) <= np.abs(centres[right] - steps), left, right)
     offset = steps - starts[nearest]
     out = np.empty((len(steps), model_out_channels(model, views[:1])), dtype=np.float32)
+    recurrent = fast and _is_recurrent_net(model)
     for i in range(0, len(starts), batch_size):
         s = torch.as_tensor(starts[i : i + batch_size], device=device)
-        pred = model(views[s]).float().cpu().numpy()  # (b, C_out, W)
         sel = (nearest >= i) & (nearest < i + batch_size)
+        if not sel.any():
+            continue
+        if recurrent:
+            out[sel] = _predict_recurrent(model, views[s], nearest[sel] - i, offset[sel]).cpu().numpy()
+            continue
+        pred = model(views[s]).float().cpu().numpy()  # (b, C_out, W)
         out[sel] = pred[nearest[sel] - i, :, offset[sel]]
     return out
+
+
+# ---- fast paths: the same predictions with less work ------------------------------------------------------
+
+
+@dataclass
+class ConvNetPlan:
+    """What `_predict_convnet` needs of a ConvNet: the product of its strides (= the number of phases),
+    the length of its last feature map, the head's first Linear and the per-row layers after it."""
+
+    phases: int
+    length: int
+    first: torch.nn.Linear
+    rest: torch.nn.Module
+
+
+def convnet_plan(model: torch.nn.Module) -> ConvNetPlan | None:
+    """The plan for a ConvNet (unpadded, undilated Conv1d + ReLU layers, then Flatten -> Linear -> row-wise
+    layers), else None (the model is scored window by window)."""
+    from motorsweep.models.cnn import ConvNet, conv_lengths
+
+    if not isinstance(model, ConvNet):
+        return None
+    kernels, strides = [], []
+    for layer in model.convs:
+        conv = layer[0]
+        if not (isinstance(conv, torch.nn.Conv1d) and conv.padding == (0,) and conv.dilation == (1,)
+                and conv.groups == 1 and all(isinstance(m, torch.nn.ReLU) for m in layer[1:])):
+            return None
+        kernels.append(conv.kernel_size[0])
+        strides.append(conv.stride[0])
+    head = list(model.head)
+    rowwise = (torch.nn.Linear, torch.nn.ReLU, torch.nn.Dropout)
+    if not (len(head) >= 2 and isinstance(head[0], torch.nn.Flatten) and isinstance(head[1], torch.nn.Linear)
+            and all(isinstance(m, rowwise) for m in head[2:])):
+        return None
+    return ConvNetPlan(int(np.prod(strides)), conv_lengths(model.window, kernels, strides)[-1], head[1],
+                       torch.nn.Sequential(*head[2:]))
+
+
+def _predict_convnet(model, plan: ConvNetPlan, xt: torch.Tensor, window: int, first_start: int, n: int,
+                     chunk: int = 8192) -> torch.Tensor:
+    """A ConvNet's outputs for the `n` consecutive windows starting at `first_start` of xt (C_in, T).
+
+    Unpadded convolutions are shift-equivariant: the windows starting at s, s + D, s + 2D, ... (D the
+    product of the strides) share their feature maps, shifted by one position per window. So the
+    experiment is cut into D phases (phase p starts at s + p), the model's own conv layers run once over
+    each phase, and the head's first Linear, whose input is a feature map of `plan.length` positions
+    flattened channel-major, becomes a convolution of that length over the phase's feature map; the
+    row-wise rest of the head follows. Per scored step that is each layer's work for one output
+    position instead of a whole window's. Chunks of about `chunk` windows bound the memory.
+    """
+    D, L = plan.phases, plan.length
+    weight = plan.first.weight.reshape(plan.first.out_features, -1, L)  # (H, C_last, L): flatten order
+    per_phase = max(1, chunk // D)
+    # zeros after the end: the last chunk's extra windows (dropped) may run past the experiment
+    xt = torch.nn.functional.pad(xt, (0, D * per_phase + D))
+    outs = []
+    for a in range(0, n, D * per_phase):
+        m = min(per_phase, -(-(n - a) // D))  # windows per phase in this chunk
+        span = (m - 1) * D + window  # the input one phase's m windows cover
+        seg = xt[:, first_start + a : first_start + a + span + D - 1]
+        h = seg.unfold(1, span, 1).permute(1, 0, 2).contiguous()  # (D, C_in, span): phase p at offset p
+        for layer in model.convs:
+            h = layer(h)  # (D, C, ...): the model's own layers
+        h = torch.nn.functional.conv1d(h, weight, plan.first.bias)  # (D, H, m)
+        rows = h.permute(2, 0, 1).reshape(m * D, -1)  # row u * D + p: the window at first_start + a + uD + p
+        outs.append(plan.rest(rows)[: n - a].float())
+    return torch.cat(outs)
+
+
+def _is_recurrent_net(model: torch.nn.Module) -> bool:
+    from motorsweep.models.recurrent import RecurrentNet
+
+    return isinstance(model, RecurrentNet) and getattr(model.rnn, "batch_first", False)
+
+
+def _predict_recurrent(model, windows: torch.Tensor, rows: np.ndarray, offsets: np.ndarray) -> torch.Tensor:
+    """A RecurrentNet's outputs at (window rows[i], position offsets[i]) of `windows` (b, C_in, W).
+
+    The recurrence is causal, so it runs only as far into the windows as the last position asked for;
+    the per-step head (most of the model's work) runs only on the positions asked for, about half of
+    them, instead of on every one."""
+    upto = int(offsets.max()) + 1
+    h, _ = model.rnn(windows[:, :, :upto].transpose(1, 2))  # (b, upto, hidden)
+    picked = h[torch.as_tensor(rows, device=h.device), torch.as_tensor(offsets, device=h.device)]
+    return model.head(picked).float()
 
 
 def model_out_channels(model: torch.nn.Module, probe: torch.Tensor) -> int:
