@@ -9,7 +9,7 @@ another in this process, as a sweep's worker does, into a temporary store, and s
 time by timing the job's phases from outside (wrapping the functions train/job.py calls):
 
   start-up     this process's start to the first job: Python, torch, MLflow and motorsweep imports
-  dataset      opening the dataset, normalising the train/val arrays (ensure_dataset, normalised_arrays)
+  dataset      opening the dataset, normalising the train/val arrays (ensure_dataset, kept_normalised_arrays)
   training     the training batches: forward, backward, optimiser step, batch gathering
   validation   the per-epoch validation loss (the epoch's time minus its training batches), optimiser set-up
   evaluation   whole-experiment scoring (evaluate_split)
@@ -164,7 +164,7 @@ def main() -> None:
     # 1. the functions run_job calls, by phase
     for attr, name in (
         ("ensure_dataset", "dataset"),
-        ("normalised_arrays", "dataset"),
+        ("kept_normalised_arrays", "dataset"),
         ("evaluate_split", "evaluation"),
         ("prediction_figure", "figures"),
     ):

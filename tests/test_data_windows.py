@@ -67,6 +67,19 @@ def test_normalised_arrays_are_blocks_of_one_buffer_used_in_place(tiny, train_no
     assert ds.data.data_ptr() == arrays[0].ctypes.data  # no copy of the series
 
 
+def test_a_process_keeps_the_last_normalised_arrays_for_its_next_job(tiny, train_norm):
+    from motorsweep.data.normalise import kept_normalised_arrays
+
+    norm, arrays = train_norm
+    first = kept_normalised_arrays(tiny, "train", norm)
+    assert kept_normalised_arrays(tiny, "train", Normaliser.from_dict(norm.to_dict())) is first  # no new pass
+    for a, b in zip(first, arrays, strict=True):
+        np.testing.assert_array_equal(a, b)
+    other = Normaliser(norm.channels, norm.minimum - 1, norm.maximum + 1)  # e.g. a source run's
+    assert kept_normalised_arrays(tiny, "train", other) is not first
+    assert kept_normalised_arrays(tiny, "val", norm)[0].shape == normalised_arrays(tiny, "val", norm)[0].shape
+
+
 @pytest.mark.parametrize("window, stride", [(100, 1), (25, 7), (15000, 1)])
 def test_windows_are_slices_and_never_cross_experiments(train_norm, window, stride):
     _, arrays = train_norm

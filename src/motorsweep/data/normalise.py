@@ -134,3 +134,24 @@ def normalised_arrays(
         out.append(block)
         row += n
     return out
+
+
+_KEPT: dict[str, tuple[tuple, list[np.ndarray]]] = {}  # split -> (key, arrays): the last job's, per split
+
+
+def kept_normalised_arrays(
+    ds: StoredDataset, split: str | None, normaliser: Normaliser, channels: Sequence[str] | None = None
+) -> list[np.ndarray]:
+    """`normalised_arrays`, kept for the next call with the same dataset (path and content digest),
+    split, normaliser and channels: a sweep's worker process runs job after job on one dataset, and
+    each job normalised (and checked) the same train and val arrays again. One set is kept per split
+    (the last one asked for), so a process holds no more than one job needs. Read them, never write
+    them: the next job gets the same buffers."""
+    names = tuple(ds.channels if channels is None else channels)
+    key = (str(ds.path), ds.content_digest, names, tuple(normaliser.channels),
+           normaliser.minimum.tobytes(), normaliser.maximum.tobytes())
+    kept = _KEPT.get(str(split))
+    if kept is None or kept[0] != key:
+        _KEPT.pop(str(split), None)  # free the old set before making the new one
+        kept = _KEPT[str(split)] = (key, normalised_arrays(ds, split, normaliser, list(names)))
+    return kept[1]

@@ -21,7 +21,8 @@ import torch
 
 from motorsweep import STARTED_AT, record, tracking
 from motorsweep.config import RunConfig, config_hash, plain, targets_of, typed, window_shortfall
-from motorsweep.data import Normaliser, StoredDataset, WindowDataset, ensure_dataset, normalised_arrays
+from motorsweep.data import Normaliser, StoredDataset, WindowDataset, ensure_dataset
+from motorsweep.data.normalise import kept_normalised_arrays
 from motorsweep.locks import file_lock, lock_path
 from motorsweep.losses import make_loss
 from motorsweep.models import build_model, diag_kernels, min_window
@@ -201,7 +202,8 @@ def train(job: Job, run, model, normaliser: Normaliser, log=print) -> TrainResul
     with early stopping on the whole validation loss; log each epoch and the run's costs. Raises
     NonFiniteLoss (the caller marks the run failed)."""
     cfg, tcfg = job.cfg, job.cfg.trainer
-    norm_split = {s: normalised_arrays(job.dataset, s, normaliser) for s in ("train", "val")}
+    # kept for the process's next job on this dataset (a sweep's worker): read-only from here on
+    norm_split = {s: kept_normalised_arrays(job.dataset, s, normaliser) for s in ("train", "val")}
     in_idx, tgt_idx = channel_index(list(INPUTS)), channel_index(job.targets)
     train_ds = WindowDataset(norm_split["train"], in_idx, tgt_idx, cfg.window, tcfg.train_stride)
     val_ds = WindowDataset(norm_split["val"], in_idx, tgt_idx, cfg.window, 1)
