@@ -109,7 +109,8 @@ def flops(key: str, window: int, cfg) -> dict[str, float]:
     rec = 0.0  # the fused nn.RNN / nn.LSTM kernels count 0: by hand, per window
     if hasattr(model, "rnn") and isinstance(model.rnn, (torch.nn.RNN, torch.nn.LSTM)):
         h, gates = model.rnn.hidden_size, 4 if isinstance(model.rnn, torch.nn.LSTM) else 1
-        rec = window * sum(2 * gates * ((3 if i == 0 else h) * h + h * h) for i in range(model.rnn.num_layers))
+        layers = range(model.rnn.num_layers)
+        rec = window * sum(2 * gates * ((3 if i == 0 else h) * h + h * h) for i in layers)
     steps_run = tc.epochs * -(-tc.windows_per_epoch // tc.batch_size)
     train = steps_run * (count(step) + 3 * rec * tc.batch_size)
     model.eval()
@@ -123,7 +124,8 @@ def flops(key: str, window: int, cfg) -> dict[str, float]:
     if model.output_mode == "seq2seq":
         ev += rec * (2 * small / max(window // 2, 1))  # windows every W/2 steps
     scale = len(scored_steps(n_exp, ec.margin, ec.step)) / len(steps)
-    return {"training": train, "validation": val, "evaluation": ev * scale * len(ec.splits) * (ec.max_experiments or 1)}
+    ev *= scale * len(ec.splits) * (ec.max_experiments or 1)
+    return {"training": train, "validation": val, "evaluation": ev}
 
 
 def main() -> None:
@@ -164,11 +166,13 @@ def main() -> None:
     # 1. the functions run_job calls, by phase
     for attr, name in (
         ("ensure_dataset", "dataset"),
+        ("normalised_arrays", "dataset"),
         ("kept_normalised_arrays", "dataset"),
         ("evaluate_split", "evaluation"),
         ("prediction_figure", "figures"),
     ):
-        setattr(job_mod, attr, timed(getattr(job_mod, attr), name))
+        if hasattr(job_mod, attr):  # (an older job module, to measure it: PYTHONPATH=<its src>)
+            setattr(job_mod, attr, timed(getattr(job_mod, attr), name))
     run_logger = tracking.RunLogger
     for method, name in (
         ("log_artifact", "artifacts"),
@@ -238,7 +242,8 @@ def main() -> None:
     print(f"(cpu dataset generated in {generated:.1f} s, not counted; eval "
           f"{'window by window (reference)' if args.reference_eval else 'fast paths'})")
     print(f"{len(rows)} CPU-scale jobs of the benchmarks sweep in one process, torch threads "
-          f"{torch.get_num_threads()}, load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1/5/15 min):")
+          f"{torch.get_num_threads()}, load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} "
+          "(1/5/15 min):")
     print(f"  {'job':<17} {'wall s':>7} {'train':>6} {'valid':>6} {'eval':>6} {'rest':>6} {'dead':>6}"
           f" {'first_batch_s':>13}")
     total: dict[str, float] = defaultdict(float)
@@ -247,7 +252,8 @@ def main() -> None:
         rest = wall - parts["training"] - parts["validation"] - parts["evaluation"]
         print(f"  {spec:<17} {wall:7.1f} {parts['training']:6.1f} {parts['validation']:6.1f} "
               f"{parts['evaluation']:6.1f} {rest:6.1f} {100 * (1 - parts['training'] / wall):5.0f}%"
-              f" {first if first is not None else float('nan'):13.2f}  {status if status != 'finished' else ''}")
+              f" {first if first is not None else float('nan'):13.2f}"
+              f"  {status if status != 'finished' else ''}")
         for p, v in parts.items():
             total[p] += v
         fam = fams[family(spec.split(":")[0])]
@@ -261,7 +267,8 @@ def main() -> None:
         for name, sec in (("start-up", start), *((p, scale * total[p]) for p in PHASES)):
             print(f"  {name:<12} {sec:8.1f} {100 * sec / whole:6.1f}%")
         dead = whole - scale * total["training"]
-        print(f"  not training batches: {dead:.1f} s of {whole:.1f} s = {100 * dead / whole:.1f} % (target <= 15 %)")
+        print(f"  not training batches: {dead:.1f} s of {whole:.1f} s = {100 * dead / whole:.1f} % "
+              "(target <= 15 %)")
 
     print(f"these {len(rows)} jobs, start-up (imports, warm-up job {WARM_UP}) once:")
     split_lines(startup, 1.0)

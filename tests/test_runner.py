@@ -407,8 +407,11 @@ def test_device_and_precision_are_tags_and_part_of_the_identity(home, store):
 def test_first_batch_cost_counts_from_the_jobs_own_start(home, store):
     # two jobs in one process (as a sweep runs them): the second's cost/first_batch_s must not include
     # the first job, while cost/process_first_batch_s (from process start) does
+    import matplotlib.pyplot as plt
+
     from motorsweep.train.job import run_job
 
+    open_before = plt.get_fignums()
     base = ["model=ffnn_shallow", "window=20", *FAST, f"mlflow.tracking_uri={store}"]
     t0 = time.time()
     first = run_job(compose_run([*base, "seed=0"]))
@@ -420,3 +423,4 @@ def test_first_batch_cost_counts_from_the_jobs_own_start(home, store):
     assert first["status"] == second["status"] == "finished"
     assert 0 < m["cost/first_batch_s"] < second_wall
     assert m["cost/process_first_batch_s"] - m["cost/first_batch_s"] >= first_wall
+    assert plt.get_fignums() == open_before  # each job releases its figure once logged: none pile up

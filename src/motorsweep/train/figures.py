@@ -29,3 +29,9 @@ def prediction_figure(example: dict, title: str, seconds: float = 20.0):
     axes[-1, 0].set_xlabel("time [s]")
     fig.tight_layout()
     return fig
+
+
+def close_figure(fig) -> None:
+    """Release a figure once it is logged: pyplot keeps every figure it made until closed, so a sweep's
+    worker would hold one more per job."""
+    plt.close(fig)

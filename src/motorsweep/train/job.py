@@ -29,7 +29,7 @@ from motorsweep.models import build_model, diag_kernels, min_window
 from motorsweep.record import load_run_model
 from motorsweep.signals import INPUTS, channel_index
 from motorsweep.train.evaluate import evaluate_split, split_metrics, write_split_arrays
-from motorsweep.train.figures import prediction_figure
+from motorsweep.train.figures import close_figure, prediction_figure
 from motorsweep.train.loop import NonFiniteLoss, TrainResult, fit, pick_device, precision_name
 
 
@@ -285,6 +285,7 @@ def evaluate(job: Job, run, model, normaliser, log=print) -> dict[str, float]:
                 title = f"{job.name} ({split}, first experiment)"
                 fig = prediction_figure(scores.example, title, ecfg.figure_seconds)
                 run.log_figure(fig, record.prediction_figure_artifact(split))
+                close_figure(fig)
     run.log_metrics(final)
     return final
 
