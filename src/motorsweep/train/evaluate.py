@@ -127,19 +127,21 @@ def convnet_plan(model: torch.nn.Module) -> ConvNetPlan | None:
     layers), else None (the model is scored window by window)."""
     from motorsweep.models.cnn import ConvNet, conv_lengths
 
-    if not isinstance(model, ConvNet):
+    if not isinstance(model, ConvNet) or not isinstance(getattr(model, "convs", None), torch.nn.ModuleList):
         return None
     kernels, strides = [], []
     for layer in model.convs:
-        conv = layer[0]
+        conv = layer[0] if isinstance(layer, torch.nn.Sequential) and len(layer) else None
         if not (isinstance(conv, torch.nn.Conv1d) and conv.padding == (0,) and conv.dilation == (1,)
                 and conv.groups == 1 and all(isinstance(m, torch.nn.ReLU) for m in layer[1:])):
             return None
         kernels.append(conv.kernel_size[0])
         strides.append(conv.stride[0])
-    head = list(model.head)
+    head = list(model.head) if isinstance(getattr(model, "head", None), torch.nn.Sequential) else []
     rowwise = (torch.nn.Linear, torch.nn.ReLU, torch.nn.Dropout)
-    if not (len(head) >= 2 and isinstance(head[0], torch.nn.Flatten) and isinstance(head[1], torch.nn.Linear)
+    flat = head[0] if head and isinstance(head[0], torch.nn.Flatten) else None
+    if not (len(head) >= 2 and flat is not None and (flat.start_dim, flat.end_dim) == (1, -1)
+            and isinstance(head[1], torch.nn.Linear)
             and all(isinstance(m, rowwise) for m in head[2:])):
         return None
     return ConvNetPlan(int(np.prod(strides)), conv_lengths(model.window, kernels, strides)[-1], head[1],
