@@ -122,7 +122,7 @@ def flops(key: str, window: int, cfg) -> dict[str, float]:
     steps = scored_steps(small, ec.margin, ec.step)
     ev = count(lambda: predict_experiment(model, xs, window, steps, torch.device("cpu"), ec.batch_size))
     if model.output_mode == "seq2seq":
-        ev += rec * (2 * small / max(window // 2, 1))  # windows every W/2 steps
+        ev += rec * small / max(window // 2, 1)  # a window every W/2 steps (all W of it: an upper bound)
     scale = len(scored_steps(n_exp, ec.margin, ec.step)) / len(steps)
     ev *= scale * len(ec.splits) * (ec.max_experiments or 1)
     return {"training": train, "validation": val, "evaluation": ev}
