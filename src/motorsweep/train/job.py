@@ -21,14 +21,15 @@ import torch
 
 from motorsweep import STARTED_AT, record, tracking
 from motorsweep.config import RunConfig, config_hash, plain, targets_of, typed, window_shortfall
-from motorsweep.data import Normaliser, StoredDataset, WindowDataset, ensure_dataset, normalised_arrays
+from motorsweep.data import Normaliser, StoredDataset, WindowDataset, ensure_dataset
+from motorsweep.data.normalise import kept_normalised_arrays
 from motorsweep.locks import file_lock, lock_path
 from motorsweep.losses import make_loss
 from motorsweep.models import build_model, diag_kernels, min_window
 from motorsweep.record import load_run_model
 from motorsweep.signals import INPUTS, channel_index
 from motorsweep.train.evaluate import evaluate_split, split_metrics, write_split_arrays
-from motorsweep.train.figures import prediction_figure
+from motorsweep.train.figures import close_figure, prediction_figure
 from motorsweep.train.loop import NonFiniteLoss, TrainResult, fit, pick_device, precision_name
 
 
@@ -201,7 +202,8 @@ def train(job: Job, run, model, normaliser: Normaliser, log=print) -> TrainResul
     with early stopping on the whole validation loss; log each epoch and the run's costs. Raises
     NonFiniteLoss (the caller marks the run failed)."""
     cfg, tcfg = job.cfg, job.cfg.trainer
-    norm_split = {s: normalised_arrays(job.dataset, s, normaliser) for s in ("train", "val")}
+    # kept for the process's next job on this dataset (a sweep's worker): read-only from here on
+    norm_split = {s: kept_normalised_arrays(job.dataset, s, normaliser) for s in ("train", "val")}
     in_idx, tgt_idx = channel_index(list(INPUTS)), channel_index(job.targets)
     train_ds = WindowDataset(norm_split["train"], in_idx, tgt_idx, cfg.window, tcfg.train_stride)
     val_ds = WindowDataset(norm_split["val"], in_idx, tgt_idx, cfg.window, 1)
@@ -283,6 +285,7 @@ def evaluate(job: Job, run, model, normaliser, log=print) -> dict[str, float]:
                 title = f"{job.name} ({split}, first experiment)"
                 fig = prediction_figure(scores.example, title, ecfg.figure_seconds)
                 run.log_figure(fig, record.prediction_figure_artifact(split))
+                close_figure(fig)
     run.log_metrics(final)
     return final
 
