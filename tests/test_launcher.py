@@ -56,6 +56,11 @@ def test_sigterm_ends_a_training_run_killed_with_the_reason(home, store):
     """What scancel, a SLURM time limit or preemption sends; without the handler the run stays RUNNING."""
     args = [sys.executable, "-m", "motorsweep", "model=lstm_shallow", "window=20", *FAST,
             "trainer.epochs=500", "trainer.patience=500", f"mlflow.tracking_uri={store}"]
+    # Create the store's tables first: the polling client below would otherwise race the run in MLflow's
+    # schema migration of the fresh file (motorsweep serialises only its own processes' first touch).
+    from motorsweep import tracking
+
+    tracking.configure(store)
     proc = subprocess.Popen(args, cwd=REPO, env=dict(os.environ, MOTORSWEEP_HOME=str(home)),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
