@@ -87,7 +87,7 @@ ui: install ## MLflow UI on 127.0.0.1:5000 against the store under the root
 	  --backend-store-uri "$$($(PY) -c 'from motorsweep import paths; print(paths.default_tracking_uri())')" \
 	  --default-artifact-root "$$($(PY) -c 'from motorsweep import paths; print(paths.artifacts_dir())')"
 
-sweep: install ## run one sweep of the study: make sweep S=benchmarks|encdec|loss|demo [SCALE=paper] [ARGS=seed=0,1,2]
+sweep: install ## run one sweep of the study: make sweep S=benchmarks|encdec|loss|finetune|claims [SCALE=paper] [ARGS=seed=0,1,2] (the demo: make demo)
 	$(PY) -m motorsweep sweep=$(S) $(SCALE_ARGS) $(ARGS)
 
 tables: install ## rebuild the paper's tables and figures from the MLflow runs into reports/
@@ -106,6 +106,7 @@ STUDY_ARGS := $(if $(filter paper,$(SCALE)),scale=paper target=i_d$(comma)i_q$(c
 study: install ## the claims sweep (3 seeds, 640 annealed steps a run), then reports/claims.md; resumable [SCALE=paper]
 	@start=$$(date +%s); status=0; \
 	$(PY) -m motorsweep sweep=claims $(STUDY_ARGS) $(ARGS) || status=$$?; \
+	if [ $$status -eq 2 ]; then exit 2; fi; \
 	$(PY) -m motorsweep.report --sweep claims || status=$$?; \
 	echo "study ($(if $(filter paper,$(SCALE)),paper,study) scale): $$(( $$(date +%s) - start )) s; rerun the same command to finish what failed or was cut short"; \
 	exit $$status

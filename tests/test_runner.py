@@ -378,6 +378,29 @@ def test_retraining_the_source_model_makes_the_finetune_run_again(home, store):
     assert not any(k.startswith("trainer.") for k in settings)  # scoring trains nothing
 
 
+def test_scoring_a_run_as_another_target_model_or_window_stops_before_a_run_opens(home, store):
+    from motorsweep.config import ConfigError
+    from motorsweep.train.job import run_job
+
+    base = ["model=ffnn_shallow", "window=20", f"mlflow.tracking_uri={store}", *FAST]
+    source = run_job(compose_run([*base, "target=i_q"]))["run_id"]
+    client = MlflowClient(store)
+    before = len(client.search_runs([client.get_experiment_by_name("motorsweep").experiment_id]))
+    for wrong, fix in (("target=i_d", "set target=i_q"), ("window=25", "set window=20")):
+        cfg = compose_run([*base, "target=i_q", "mode=evaluate", f"init_from={source}", wrong])
+        with pytest.raises(ConfigError, match=f"init_from={source} is a ffnn_shallow at window 20 for target "
+                                              f"i_q; this run asks for {wrong}: {fix}"):
+            run_job(cfg)
+    # fine-tuning may move to another target, but not to another number of outputs
+    with pytest.raises(ConfigError, match="this run asks for target=all: set target=i_q"):
+        run_job(compose_run([*base, "target=all", f"init_from={source}"]))
+    out = run_cli(["model=ffnn_shallow", "window=20", f"mlflow.tracking_uri={store}", *FAST, "mode=evaluate",
+                   f"init_from={source}"], home, check=False)
+    assert out.returncode == 2 and "this run asks for target=i_d: set target=i_q" in out.stderr
+    assert "Traceback" not in out.stderr + out.stdout
+    assert len(client.search_runs([client.get_experiment_by_name("motorsweep").experiment_id])) == before
+
+
 def test_device_and_precision_are_tags_and_part_of_the_identity(home, store):
     from motorsweep.train.job import run_job
 

@@ -1,8 +1,9 @@
 # Recordings you bring (docs/reference.md §3): a folder of files, one experiment each (.mat, .csv, .parquet).
 # Map every channel to a column of your files: stored = raw * scale + offset (units: V, A, electrical
 # rad/s, N*m). Example overrides for speed in Hz and torque in % of Tn = 25 N*m:
-#   dataset.columns.omega_r.column="n [Hz]" dataset.columns.omega_r.scale=6.283185307179586
-#   dataset.columns.torque.column="T [%]" dataset.columns.torque.scale=0.25
+#   'dataset.columns.omega_r.column="n [Hz]"' dataset.columns.omega_r.scale=6.283185307179586
+#   (the single quotes keep the shell from splitting the value; Hydra needs the double ones for the brackets)
+#   'dataset.columns.torque.column="T [%]"' dataset.columns.torque.scale=0.25
 name: recordings
 kind: recordings
 path: recordings           # folder; relative paths are under the motorsweep root ($MOTORSWEEP_HOME or .)

@@ -289,8 +289,8 @@ def validate(cfg: dict, store: bool = True) -> None:
         _fail("mlflow.experiment", cfg["mlflow"].get("experiment"), "must be a non-empty name")
     short = window_shortfall(cfg["model"], cfg["window"])
     if short and not cfg.get("skip_unsupported_window"):
-        _fail("window", cfg["window"], f"model {short} (its unpadded convolutions); see {REFERENCE}, "
-              f"section 5 (the 14 models)")
+        _fail("window", cfg["window"], f"model {short} (its unpadded convolutions; a sweep over windows "
+              f"leaves such jobs out with skip_unsupported_window=true); see {REFERENCE}, section 5")
     _check_dataset(cfg["dataset"])
     if store:
         check_store(cfg["mlflow"].get("tracking_uri"))

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from motorsweep import STARTED_AT, record, tracking
-from motorsweep.config import RunConfig, config_hash, plain, targets_of, typed, window_shortfall
+from motorsweep.config import ConfigError, RunConfig, config_hash, plain, targets_of, typed, window_shortfall
 from motorsweep.data import Normaliser, StoredDataset, WindowDataset, ensure_dataset
 from motorsweep.data.normalise import kept_normalised_arrays
 from motorsweep.locks import file_lock, lock_path
@@ -92,6 +92,34 @@ def resolve_init_from(cfg: RunConfig) -> str | None:
     return runs[0]["run_id"]  # newest first
 
 
+def check_source_run(cfg: RunConfig, run_id: str) -> None:
+    """The run `init_from` names must be this run's model and window, and (scoring) its target, or
+    (fine-tuning) as many outputs: ConfigError naming both sides and the fix, before a run is opened."""
+    from mlflow import MlflowClient
+    from mlflow.exceptions import MlflowException
+
+    try:
+        tags = MlflowClient().get_run(run_id).data.tags
+    except MlflowException as exc:
+        reason = str(exc).splitlines()[0]
+        raise ConfigError(f"init_from={run_id}: no such run in the store ({reason})") from None
+    source = {"model": tags.get(record.MODEL_TAG), "window": tags.get(record.WINDOW_TAG),
+              "target": tags.get(record.TARGET_TAG)}
+    wanted = {"model": cfg.model["name"], "window": str(cfg.window), "target": cfg.target}
+    keys = ["model", "window"]
+    if cfg.mode == "evaluate":
+        keys.append("target")  # a model scored on another target than it predicts gives nonsense silently
+    elif source["target"] and len(targets_of(source["target"])) != len(targets_of(cfg.target)):
+        keys.append("target")  # fine-tuning needs as many outputs
+    wrong = [k for k in keys if source[k] is not None and source[k] != wanted[k]]
+    if wrong:
+        raise ConfigError(
+            f"init_from={run_id} is a {source['model']} at window {source['window']} for target "
+            f"{source['target']}; this run asks for {', '.join(f'{k}={wanted[k]}' for k in wrong)}: set "
+            + " ".join(f"{k}={source[k]}" for k in wrong)
+        )
+
+
 @dataclass
 class Job:
     """One configuration with everything its config leaves open resolved (what `prepare` returns).
@@ -139,6 +167,8 @@ def prepare(cfg: RunConfig) -> Job:
     # an evaluation run only scores, in float32 (evaluate_split runs no autocast)
     precision = precision_name(device, cfg.trainer.amp) if cfg.mode == "train" else "fp32"
     init_run = resolve_init_from(cfg)
+    if init_run:
+        check_source_run(cfg, init_run)
     ds = ensure_dataset(cfg.dataset)
     # the dataset's content digest: a regenerated dataset with other bytes is a new run
     identity = {
