@@ -51,6 +51,38 @@ def _fail(msg: str, code: int = 1):
     sys.exit(code)
 
 
+def _compose_problem(overrides: list[str]) -> str | None:
+    """What stops Hydra composing these overrides, as one line (None: they compose). A misspelt key is
+    named with its close spellings and the keys its node has, rather than Hydra's '+key' hint."""
+    import difflib
+    import re
+
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
+        try:
+            compose(config_name="data", overrides=overrides)
+            return None
+        except Exception as exc:  # Hydra's composition errors: reworded below, else their first line
+            error = exc
+        m = re.search(r"Could not override '([^']+)'", str(error))
+        if not m:
+            from motorsweep.__main__ import _hydra_message
+
+            return _hydra_message(error)
+        key = m.group(1)
+        if key.startswith("dataset.sim."):
+            return (f"{key}: simulator keys need a '+' (a dataset's sim: node lists only what it changes), "
+                    f"e.g. +{key}=...")
+        parent, _, leaf = key.rpartition(".")
+        base = compose(config_name="data", overrides=[o for o in overrides if o.startswith("dataset=")])
+        node = OmegaConf.select(base, parent) if parent else base
+        known = [str(k) for k in node.keys()] if isinstance(node, DictConfig) else []
+        close = difflib.get_close_matches(leaf, known, n=1)
+        hint = f"did you mean {parent + '.' if parent else ''}{close[0]}? " if close else ""
+        return f"unknown key {key}: {hint}{parent or 'the data CLI'}'s keys are {', '.join(known)}"
+
+
 def main() -> None:
     argv = sys.argv[1:]
     if argv and argv[0] in ("-h", "--help"):
@@ -71,6 +103,9 @@ def main() -> None:
                     f"(or add {paths.CONF_DIR / 'dataset' / (name + '.yaml')})",
                     2,
                 )
+    problem = _compose_problem(argv[1:])
+    if problem:
+        _fail(problem, 2)
     sys.argv = [sys.argv[0], *argv[1:]]  # Hydra sees only the overrides
 
     @hydra.main(config_path=str(paths.CONF_DIR), config_name="data", version_base="1.3")
