@@ -519,7 +519,8 @@ def table2(records: list[RunRecord], loss: str = "tv_mse", dataset: str | None =
         "Per model, the window W with the lowest validation SMAPE averaged over i_d, i_q and torque (and "
         "over seeds); scores on the test split averaged over the three targets (MAE mixes A and N·m, as "
         "in the paper); mean ± sample std over the n seeds that ran. Parameters of the single-output model "
-        f"(one per target, the paper's protocol). Loss {loss}, dataset {dataset or DASH}.",
+        f"(one per target, the paper's protocol; a row marked † shows its multi-output run's). Loss {loss}, "
+        f"dataset {dataset or DASH}.",
         ["Model", "Window", "Parameters", "Seeds", "MAE", "SMAPE (%)", "R²"],
     )
     runs, n_dupes = latest(
