@@ -175,3 +175,21 @@ def test_cpu_tanh_rnn_matches_nn_rnn(bidirectional, length):
         results.append([out.detach(), x.grad.clone()] + [p.grad.clone() for p in rnn.parameters()])
     for a, r in zip(*results, strict=True):
         torch.testing.assert_close(a, r, rtol=1e-10, atol=1e-12)
+
+
+def test_rnn_skip_gives_the_same_through_nn_rnn_as_on_cpus_fast_path(monkeypatch):
+    # the nn.RNN path is what CUDA runs; on CPU it is only reached by switching the fast one off
+    from motorsweep.models import build_model, elman
+
+    torch.manual_seed(0)
+    model = build_model({"name": "encdec_birnn_skip"}, 40, out_channels=3).double()
+    x = torch.randn(3, 3, 40, dtype=torch.float64)
+    results = []
+    for fast in (True, False):
+        monkeypatch.setattr(elman, "supported", lambda rnn, x, fast=fast: fast)
+        model.zero_grad(set_to_none=True)
+        out = model(x)
+        out.square().sum().backward()
+        results.append([out.detach()] + [p.grad.clone() for p in model.parameters()])
+    for a, r in zip(*results, strict=True):
+        torch.testing.assert_close(a, r, rtol=1e-9, atol=1e-11)
