@@ -2,7 +2,7 @@
 
   store   configure(tracking_uri) -> uri, ensure_experiment(name) -> id, SQLite retries
   runs    RunLogger (one job's run), flatten_config, git_commit, previous_runs (resume), runs_frame,
-          metric_history, download, load_model, key_params,
+          run_tags, metric_history, download, load_model, key_params,
           log_dataset_input (the Dataset column), log_torch_model (the Models column),
           register_best (the model registry, alias @best)
   sweep   SweepCallback (Hydra: one parent run per multirun, named after the sweep),
@@ -43,6 +43,7 @@ from motorsweep.tracking.runs import (  # noqa: E402
     metric_history,
     previous_runs,
     register_best,
+    run_tags,
     runs_frame,
 )
 from motorsweep.tracking.store import (  # noqa: E402
@@ -66,5 +67,5 @@ __all__ = [
     "configure", "current_sweep", "default_tags", "download", "ensure_experiment", "failure_summary",
     "flatten_config", "git_commit", "is_stale", "key_params", "load_model", "log_dataset_input",
     "log_torch_model", "mark_stale", "metric_history", "parent_run_id", "previous_runs", "register_best",
-    "retry_locked", "runs_frame",
+    "retry_locked", "run_tags", "runs_frame",
 ]

@@ -24,6 +24,7 @@ from typing import Any
 import mlflow
 from mlflow import MlflowClient
 from mlflow.entities import Metric, Param, Run, RunTag
+from mlflow.exceptions import MlflowException
 from mlflow.utils.validation import (
     MAX_METRICS_PER_BATCH,
     MAX_PARAM_VAL_LENGTH,
@@ -536,6 +537,16 @@ def runs_frame(experiment: str, parent_run_id: str | None = None, filter_string:
         rows.append({**{k: row[k] for k in _RUN_FIELDS}, "parent_run_id": tags.get(PARENT_TAG), "tags": tags,
                      "params": row["params"], "metrics": row["metrics"]})
     return rows
+
+
+def run_tags(run_id: str) -> dict[str, str] | None:
+    """A run's tags, None when the store has no such run."""
+    try:
+        return dict(MlflowClient().get_run(run_id).data.tags)
+    except MlflowException as exc:
+        if "not found" in str(exc).lower() or getattr(exc, "error_code", "") == "RESOURCE_DOES_NOT_EXIST":
+            return None
+        raise
 
 
 def metric_history(run_id: str, key: str) -> list[tuple[int, float]]:

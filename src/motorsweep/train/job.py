@@ -95,14 +95,10 @@ def resolve_init_from(cfg: RunConfig) -> str | None:
 def check_source_run(cfg: RunConfig, run_id: str) -> None:
     """The run `init_from` names must be this run's model and window, and (scoring) its target, or
     (fine-tuning) as many outputs: ConfigError naming both sides and the fix, before a run is opened."""
-    from mlflow import MlflowClient
-    from mlflow.exceptions import MlflowException
-
-    try:
-        tags = MlflowClient().get_run(run_id).data.tags
-    except MlflowException as exc:
-        reason = str(exc).splitlines()[0]
-        raise ConfigError(f"init_from={run_id}: no such run in the store ({reason})") from None
+    tags = tracking.run_tags(run_id)
+    if tags is None:
+        store = cfg.mlflow.tracking_uri or "the default store"
+        raise ConfigError(f"init_from={run_id}: run not found in {store} (mlflow.tracking_uri)")
     source = {"model": tags.get(record.MODEL_TAG), "window": tags.get(record.WINDOW_TAG),
               "target": tags.get(record.TARGET_TAG)}
     wanted = {"model": cfg.model["name"], "window": str(cfg.window), "target": cfg.target}
