@@ -305,7 +305,14 @@ def log_dataset_input(run: RunLogger, ds: Any, contexts: tuple[str, ...] = ("tra
         entity = MetaDataset(source, name=f"{ds.manifest['name']}-{split}", digest=ds.hash[:12])
         inputs.append(DatasetInput(entity._to_mlflow_entity(), tags=[InputTag(DATA_CONTEXT_TAG, split)]))
     if inputs:
-        retry_locked(run._client.log_inputs, run.run_id, datasets=inputs)
+        # Parallel jobs logging the same new dataset race on its row in the store: the loser's insert
+        # fails on the unique key, and its retry finds the row the winner wrote.
+        retry_locked(run._client.log_inputs, run.run_id, datasets=inputs, also=_duplicate_dataset)
+
+
+def _duplicate_dataset(exc: BaseException) -> bool:
+    text = str(exc)
+    return "dataset_pk" in text or ("UNIQUE constraint failed" in text and "datasets" in text)
 
 
 def log_torch_model(run: RunLogger, model: Any, spec: Mapping[str, Any], example: Any) -> str:
