@@ -5,15 +5,17 @@
 1. Correctness: each model is built once (seeded), copied to CUDA, and fed the same 8 windows on both
    devices with TF32 off; the output and the gradient must agree with the CPU's within float32 tolerance
    (see `compare`). The CPU side of DiagBiRNN-Skip is the numba kernel, the
-   CUDA side the torch formulation: this also checks the two against each other.
+   CUDA side the Triton kernels: this also checks the two against each other.
 2. Speed: windows/s of a training step (forward, backward, SGD step; MSE) at --batch, W = 100, in float32
    (TF32 allowed, as training runs) and under bf16 autocast.
+3. The diagonal recurrence alone: the Triton kernels against the per-step torch ops (agreement, ms).
 Exits non-zero if any model disagrees, after printing every row.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -79,6 +81,43 @@ def throughput(key: str, batch: int, steps: int, bf16: bool, device: str) -> flo
     return batch * steps / (time.perf_counter() - t0)
 
 
+def recurrence_alone(batch: int, tolerance: float, device: str) -> list[str]:
+    """The diagonal recurrence by itself on CUDA: the Triton kernels against the per-step torch ops
+    (agreement, and forward + backward ms) at the encoder-decoder's four skip levels. (On CPU with
+    TRITON_INTERPRET=1, a dry run through Triton's interpreter.)"""
+    from motorsweep.models.diag_rnn import _triton_kernels, diag_birnn_torch
+
+    kernels = _triton_kernels()
+    if kernels is None:
+        print("\n3. diagonal recurrence: triton is not installed, CUDA runs the per-step torch ops")
+        return ["triton missing"]
+    print(f"\n3. diagonal recurrence alone, batch {batch}: Triton kernels vs per-step torch ops")
+    print(f"  {'(C, L)':<12} {'difference':>10} {'triton ms':>10} {'torch ms':>10}")
+    failed = []
+    sync = torch.cuda.synchronize if device == "cuda" else (lambda: None)
+    for c, length in ((32, 100), (64, 50), (128, 25), (256, 13)):
+        torch.manual_seed(0)
+        x = torch.randn(batch, c, length, device=device, requires_grad=True)
+        w, u, b = (torch.randn(2, c, device=device).mul_(0.5).requires_grad_() for _ in range(3))
+        g = torch.randn(batch, 2 * c, length, device=device)
+        times, outs = [], []
+        for fn in (kernels.diag_birnn_triton, diag_birnn_torch):
+            out = fn(x, w, u, b)
+            outs.append(
+                torch.cat([out.flatten(), *(t.flatten() for t in torch.autograd.grad(out, (x, w, u, b), g))])
+            )
+            sync()
+            t0 = time.perf_counter()
+            for _ in range(5):
+                torch.autograd.grad(fn(x, w, u, b), (x, w, u, b), g)
+            sync()
+            times.append((time.perf_counter() - t0) / 5 * 1e3)
+        diff = max_rel_diff(outs[0], outs[1])
+        failed += [] if diff <= tolerance else [f"diag recurrence (C={c}, L={length})"]
+        print(f"  {f'({c}, {length})':<12} {diff:10.2e} {times[0]:10.2f} {times[1]:10.2f}", flush=True)
+    return failed
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=512)
@@ -112,6 +151,8 @@ def main() -> int:
         fp32 = throughput(key, args.batch, args.steps, False, args.device)
         bf16 = throughput(key, args.batch, args.steps, True, args.device)
         print(f"  {key:<24} {fp32:10.0f} {bf16:10.0f}", flush=True)
+    if args.device == "cuda" or os.environ.get("TRITON_INTERPRET") == "1":
+        failed += recurrence_alone(args.batch, args.tolerance, args.device)
     if failed:
         print(f"\nMISMATCH on CUDA: {', '.join(failed)}")
         return 1

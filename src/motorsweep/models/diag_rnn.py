@@ -7,19 +7,22 @@ Recurrence, per channel and per direction (elementwise, so channels never mix):
 The backward direction runs the same recurrence from the last step to the first; the output is
 cat[forward, backward] on the channel axis (the order `nn.RNN(bidirectional=True)` uses).
 
-Three implementations of the one recurrence, all (B, C, L) -> (B, 2C, L):
+Four implementations of the one recurrence, all (B, C, L) -> (B, 2C, L):
 - `diag_birnn` on CPU: the numba kernels of `diag_kernels`, one compiled pass forward and one backward
   (batch rows in parallel, channels as SIMD lanes; time stays sequential, since tanh admits no exact
   parallel scan), reading the channels-last convolution's output (B, L, C) as it is and writing the
   result channels last (other layouts are copied once).
-- `diag_birnn_torch`, elsewhere (CUDA): torch ops in a custom autograd Function, two in-place ops per
-  time step and direction in both passes (`_DiagBiRecurrence`).
+- `diag_birnn` on CUDA: the Triton kernels of `diag_triton`, the same two passes with the time loop on
+  the device (float32 arithmetic; a bf16 input under autocast is widened).
+- `diag_birnn_torch`, where Triton is missing (and for float64 on CUDA): torch ops in a custom autograd
+  Function, two in-place ops per time step and direction in both passes (`_DiagBiRecurrence`).
 - `diag_birnn_reference`: plain step by step with autograd, the ground truth for tests and the bench.
 The layouts measured for the fast paths, and those dropped, are in docs/reference.md, section 5.
 """
 
 from __future__ import annotations
 
+import functools
 from contextlib import contextmanager
 
 import numba
@@ -197,18 +200,31 @@ class _DiagBiRecurrenceNumba(torch.autograd.Function):
 
 
 def diag_birnn(x: torch.Tensor, w: torch.Tensor, u: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Bidirectional diagonal RNN, fast exact path (numba kernels on CPU, whole-tensor torch ops elsewhere).
+    """Bidirectional diagonal RNN, fast exact path (numba kernels on CPU, Triton kernels on CUDA).
 
     x: (B, C, L); w, u, b: (C,) shared by both directions or (2, C) per direction (row 0 forward).
     Returns (B, 2C, L) = cat[forward, backward] on channels.
     """
     if x.device.type == "cpu" and x.dtype in (torch.float32, torch.float64):
         return _DiagBiRecurrenceNumba.apply(x, w, u, b)
+    kernels = _triton_kernels() if x.device.type == "cuda" and x.dtype != torch.float64 else None
+    if kernels is not None:
+        return kernels.diag_birnn_triton(x, w, u, b)
     return diag_birnn_torch(x, w, u, b)
 
 
+@functools.cache
+def _triton_kernels():
+    """The Triton module (CUDA), or None where Triton is not installed (the per-step torch ops then)."""
+    try:
+        from . import diag_triton
+    except ImportError:
+        return None
+    return diag_triton
+
+
 def diag_birnn_torch(x: torch.Tensor, w: torch.Tensor, u: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """The same recurrence as torch ops (the CUDA path): one in-place op pair per step and direction.
+    """The same recurrence as torch ops (CUDA without Triton): one in-place op pair per step and direction.
 
     Same arguments and result as `diag_birnn`.
     """
@@ -243,7 +259,7 @@ class DiagBiRNN(nn.Module):
 
     w, u, b have shape (C,) when `shared` (one set for both directions: the published model's count) or
     (2, C) (row 0 forward, row 1 backward). Initialisation as the authors': w = 1, u ~ N(0, u_std^2),
-    b = 0; h0 = 0. `impl`: "fast" (`diag_birnn`: numba on CPU, torch ops on CUDA) or "reference" (step by
+    b = 0; h0 = 0. `impl`: "fast" (`diag_birnn`: numba on CPU, Triton on CUDA) or "reference" (step by
     step, for comparison).
     """
 
