@@ -25,7 +25,8 @@ def conv_stack(in_channels: int, channels: Sequence[int], kernels: Sequence[int]
     Conv1d also runs channels-last maps (`nhwc`)."""
     layers, c_in = nn.ModuleList(), in_channels
     for c, k, s in zip(channels, kernels, strides, strict=True):
-        layers.append(nn.Sequential(Conv1d(c_in, c, k, stride=s), nn.ReLU()))
+        # ReLU in place: a convolution's backward needs its input, not its output
+        layers.append(nn.Sequential(Conv1d(c_in, c, k, stride=s), nn.ReLU(inplace=True)))
         c_in = c
     return layers
 

@@ -110,7 +110,7 @@ class EncoderDecoder(nn.Module):
             deconv = ConvTranspose1d(
                 c_prev + extra[k], c_out, kernels[k], stride=strides[k], output_padding=pad
             )
-            self.decoder.append(nn.Sequential(deconv, nn.ReLU()) if k > 0 else deconv)
+            self.decoder.append(nn.Sequential(deconv, nn.ReLU(inplace=True)) if k > 0 else deconv)
             c_prev = c_out
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -34,7 +34,7 @@ class ConvTranspose1d(nn.ConvTranspose1d):
     def forward(self, x: torch.Tensor, output_size=None) -> torch.Tensor:
         if x.dim() != 4:
             return super().forward(x, output_size)
-        wide = self.in_channels >= 256 and self.kernel_size[0] <= 5
+        wide = self.in_channels >= 128 and self.kernel_size[0] <= 5
         if wide and self.stride[0] == 1 and x.device.type == "cpu":
             return _ConvTransposeGemmWeightGrad.apply(x, self.weight, self.bias)
         stride, padding = (1, self.stride[0]), (0, self.output_padding[0])
@@ -43,10 +43,11 @@ class ConvTranspose1d(nn.ConvTranspose1d):
 
 class _ConvTransposeGemmWeightGrad(torch.autograd.Function):
     """Stride-1 ConvTranspose on a channels-last (B, C, 1, L) map, weight (C, O, k), whose backward
-    computes the weight gradient as one GEMM, x^T (C, B*L) @ im2col(dy) (B*L, O*k): for C >= 256 and
-    k <= 5 that ran at 71-86 % of SGEMM where oneDNN's backward-weights kernel ran at 47-66 % (1 and 2
-    threads); the other layers measured no gain. Forward and input gradient stay oneDNN's. CPU only (it
-    measured oneDNN; on CUDA the layer stays cuDNN's, autocast included)."""
+    computes the weight gradient as one GEMM, x^T (C, B*L) @ im2col(dy) (B*L, k*O). The encoder-decoders'
+    layers with C >= 128 and k <= 5 ran their backward 1.07-1.35x faster than with oneDNN's
+    backward-weights kernel (1 and 2 threads); the C = 64, k = 7 layer measured no gain. Forward and
+    input gradient stay oneDNN's. CPU only (it measured oneDNN; on CUDA the layer stays cuDNN's,
+    autocast included)."""
 
     @staticmethod
     def forward(ctx, x, weight, bias):
@@ -67,8 +68,11 @@ class _ConvTransposeGemmWeightGrad(torch.autograd.Function):
             )[0]
         dyl = dy.squeeze(2).transpose(1, 2)  # (B, L + k - 1, O), contiguous
         if ctx.needs_input_grad[1]:
-            cols = dyl.unfold(1, k, 1).reshape(-1, o * k)  # (B*L, O*k): y[t + j] took x[t] @ W[:, :, j]
-            dw = (x.squeeze(2).transpose(1, 2).reshape(-1, c).t() @ cols).view(c, o, k)
+            # (B*L, k*O): row (b, t) holds dy[b, t + j, :] for j = 0..k-1, as y[t + j] took x[t] @ W[:, :, j].
+            # Tap-major: the copy reads whole O-runs of dy (O-major read k floats at a time: 3x slower)
+            cols = dyl.unfold(1, k, 1).transpose(2, 3).reshape(-1, k * o)
+            dw = (x.squeeze(2).transpose(1, 2).reshape(-1, c).t() @ cols).view(c, k, o).transpose(1, 2)
+            dw = dw.contiguous()
         if ctx.has_bias and ctx.needs_input_grad[2]:
             db = dyl.sum((0, 1))
         return dx, dw, db
