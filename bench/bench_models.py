@@ -11,7 +11,9 @@ models, so "% of SGEMM" = (the model's GFLOP/s) / (SGEMM's GFLOP/s) in the same 
 Besides the 14 models the table has reference rows that the targets are ratios to: PyTorch's fused
 nn.RNN / nn.LSTM of the benchmark's size alone (forward+backward), and DiagBiRNN-Skip with the
 step-by-step diagonal recurrence. Below the table: DiagBiRNN-Skip's step over (its FLOPs / Skip's FLOP/s)
-(target <= 1.1), and each RNN/LSTM model over its fused kernel alone.
+(target <= 1.1), and each RNN/LSTM model over its fused kernel alone, beside the floor of that ratio
+(the kernel's time plus the per-step head's FLOPs at SGEMM's rate: no implementation of the paper's
+model can go below it).
 
 On a machine whose cores other processes share, every number moves by up to 2x from minute to minute:
 repetitions of all rows are interleaved so a load change hits them alike, the load average is printed
@@ -154,15 +156,20 @@ def main() -> None:
         t, before, after = results[n]
         skip_rate = flops["encdec_skip"] / t["encdec_skip"]
         diag = t["encdec_diag_birnn_skip"] / (flops["encdec_diag_birnn_skip"] / skip_rate)
-        rnn = ", ".join(
-            f"{cell}_{depth} {t[f'{cell}_{depth}'] / t[f'nn.{cell.upper()} {depth} alone']:.2f}x"
-            for cell in ("rnn", "lstm")
-            for depth in ("shallow", "deep")
-        )
+        sgemm = flops["SGEMM 2048^3"] / t["SGEMM 2048^3"]
+        ratios = []
+        for cell in ("rnn", "lstm"):
+            for depth in ("shallow", "deep"):
+                model, fused = f"{cell}_{depth}", f"nn.{cell.upper()} {depth} alone"
+                # the least the step can take: the fused kernel as measured plus the head's FLOPs (the
+                # model's beyond the kernel's) at SGEMM's rate
+                floor = (t[fused] + (flops[model] - flops[fused]) / sgemm) / t[fused]
+                ratios.append(f"{model} {t[model] / t[fused]:.2f}x (floor {floor:.2f}x)")
         print(
             f"{n} thread(s), load average {before:.1f} -> {after:.1f}: DiagBiRNN-Skip step / (its FLOPs at "
-            f"Skip's FLOP/s) = {diag:.2f} (target <= 1.1); model step / fused kernel alone: {rnn} "
-            f"(target <= 1.2)"
+            f"Skip's FLOP/s) = {diag:.2f} (target <= 1.1); model step / fused kernel alone: "
+            f"{', '.join(ratios)} (target <= 1.2; floor: the kernel plus the per-step head's FLOPs at "
+            "SGEMM's rate)"
         )
 
 
