@@ -16,7 +16,8 @@ step-by-step diagonal recurrence. Below the table: DiagBiRNN-Skip's step over (i
 model can go below it).
 
 On a machine whose cores other processes share, every number moves by up to 2x from minute to minute:
-repetitions of all rows are interleaved so a load change hits them alike, the load average is printed
+repetitions of all rows are interleaved so a load change hits them alike (each timed step right after an
+untimed one of the same row, as steps follow each other in training), the load average is printed
 before and after each thread count, and the ratios are what to compare. --quick: batch 64, three
 repetitions, one thread (1 thread is the least disturbed by other processes), no step-by-step row.
 """
@@ -79,13 +80,18 @@ def flops_of(step: Callable[[], None]) -> float:
 
 
 def interleaved(steps: dict[str, Callable[[], None]], reps: int, device: torch.device) -> dict[str, float]:
-    """Median seconds per call of each callable; one warm-up each, then `reps` round-robin rounds."""
+    """Median seconds per call of each callable over `reps` round-robin rounds.
+
+    In each round a row runs once untimed, then once timed: in training a step follows a step of the
+    same model, whose weights and buffers are still in the caches, where right after another row's step
+    they are not (that cost the small models up to a quarter of their speed)."""
     for fn in steps.values():
         fn()
     sync(device)
     times: dict[str, list[float]] = {name: [] for name in steps}
     for _ in range(reps):
         for name, fn in steps.items():
+            fn()
             sync(device)
             t0 = time.perf_counter()
             fn()
