@@ -14,7 +14,7 @@ SCALE_ARGS := scale=$(SCALE)
 SWEEPS := benchmarks encdec loss finetune
 
 .DEFAULT_GOAL := help
-.PHONY: help install demo test test-slow test-all test-cluster cluster-stop bench bench-all gpu-check data plot ui sweep sweeps tables reproduce study lint clean
+.PHONY: help install demo test test-slow test-all test-cluster cluster-stop bench bench-all gpu-check gpu-bf16 data plot ui sweep sweeps tables reproduce study lint clean
 
 help: ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
@@ -74,6 +74,9 @@ bench-all: install ## every bench script (simulator, data, models, tracking, rep
 
 gpu-check: install ## on a CUDA machine: 14 models vs the CPU (outputs, gradients), windows/s at batch 512
 	bash bench/gpu_check.sh $(ARGS)
+
+gpu-bf16: install ## on a CUDA machine: the smoke sweep's test metrics under bf16 autocast vs float32
+	$(PY) bench/gpu_bf16.py $(ARGS)
 
 data: install ## generate a dataset: make data D=cpu (default tiny)
 	$(PY) -m motorsweep.data generate dataset=$(or $(D),tiny) $(ARGS)

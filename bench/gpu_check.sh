@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # CUDA check of all 14 models (outputs and gradients against the CPU) and their windows/s at batch 512.
 # Unattended, at most 5 minutes: bash bench/gpu_check.sh [extra args for bench/gpu_check.py]
+# bench/gpu_bf16.py (make gpu-bf16) then compares bf16 autocast with float32 on the smoke sweep's metrics.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=python3

@@ -206,7 +206,8 @@ def fit(
                 if nan_at_step is not None and step >= nan_at_step:
                     loss = loss * float("nan")  # fault injection (tests)
                 if not torch.isfinite(loss):
-                    raise NonFiniteLoss(f"training loss is {float(loss.detach())} at epoch {epoch}, step {step}")
+                    value = float(loss.detach())
+                    raise NonFiniteLoss(f"training loss is {value} at epoch {epoch}, step {step}")
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 if cfg.grad_clip is not None:
