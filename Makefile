@@ -17,7 +17,7 @@ SWEEPS := benchmarks encdec loss finetune
 .PHONY: help install demo test test-slow test-all test-cluster cluster-stop bench bench-all gpu-check gpu-bf16 data plot ui sweep sweeps tables reproduce study lint clean
 
 help: ## list the targets
-	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
+	@grep -E '^[a-z0-9-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
 
 # pip shows its own progress (no --quiet); each stage prints its elapsed time.
 $(VENV)/.installed: pyproject.toml
