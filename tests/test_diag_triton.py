@@ -89,3 +89,28 @@ def test_cuda_dispatch_uses_triton_and_matches_numba():
     cpu = diag_birnn(x, w, u, b)
     dev = diag_birnn(*(t.cuda() for t in (x, w, u, b)))
     torch.testing.assert_close(dev.cpu(), cpu, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.filterwarnings("ignore:TRITON_DEFAULT_FP_FUSION")  # Triton 3.9's note on a coming default
+@pytest.mark.parametrize("arch", [80, 90])
+def test_triton_kernels_compile_for_cuda_without_a_gpu(arch):
+    # the interpreter runs the kernels as Python; this compiles them as a GPU would (Triton IR -> PTX ->
+    # cubin with the ptxas Triton ships), for float32 and bf16 inputs: what the interpreter may let pass
+    import triton
+    from triton.backends.compiler import GPUTarget
+    from triton.compiler import ASTSource
+
+    from motorsweep.models import diag_triton
+
+    target = GPUTarget("cuda", arch, 32)
+    forward = ["x_ptr", "w_ptr", "u_ptr", "b_ptr", "out_ptr"]
+    backward = ["x_ptr", "h_ptr", "g_ptr", "w_ptr", "u_ptr", "dx_ptr", "dw_ptr", "du_ptr", "db_ptr"]
+    for kernel, pointers, ints, block in (
+        (diag_triton._forward_kernel, forward, ["L", "C"], 64),
+        (diag_triton._backward_kernel, backward, ["B", "L", "C"], 128),
+    ):
+        for x_type in ("*fp32", "*bf16"):
+            signature = {p: "*fp32" for p in pointers} | {"x_ptr": x_type}
+            signature |= {n: "i32" for n in ints} | {"BLOCK_C": "constexpr"}
+            compiled = triton.compile(ASTSource(kernel, signature, {"BLOCK_C": block}), target=target)
+            assert compiled.asm.get("cubin"), (kernel.__name__, x_type)

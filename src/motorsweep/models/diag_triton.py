@@ -45,15 +45,25 @@ def _tanh(v):
 
 
 @triton.jit
+def _program(C, BLOCK_C: tl.constexpr):
+    """This program's batch row, direction, channel indices and their mask."""
+    c = tl.program_id(1) * BLOCK_C + tl.arange(0, BLOCK_C)
+    return tl.program_id(0).to(tl.int64), tl.program_id(2), c, c < C
+
+
+@triton.jit
+def _direction_row(p_ptr, d, c, m, C):
+    """Direction d's row of a (2, C) parameter, as float32."""
+    return tl.load(p_ptr + d * C + c, mask=m, other=0.0).to(tl.float32)
+
+
+@triton.jit
 def _forward_kernel(x_ptr, w_ptr, u_ptr, b_ptr, out_ptr, L, C, BLOCK_C: tl.constexpr):
     """x (B, L, C); w, u, b (2, C); out (B, L, 2C). Program (row, channel block, direction)."""
-    row = tl.program_id(0).to(tl.int64)
-    d = tl.program_id(2)
-    c = tl.program_id(1) * BLOCK_C + tl.arange(0, BLOCK_C)
-    m = c < C
-    w = tl.load(w_ptr + d * C + c, mask=m, other=0.0).to(tl.float32)
-    u = tl.load(u_ptr + d * C + c, mask=m, other=0.0).to(tl.float32)
-    b = tl.load(b_ptr + d * C + c, mask=m, other=0.0).to(tl.float32)
+    row, d, c, m = _program(C, BLOCK_C)
+    w = _direction_row(w_ptr, d, c, m, C)
+    u = _direction_row(u_ptr, d, c, m, C)
+    b = _direction_row(b_ptr, d, c, m, C)
     x_row = x_ptr + row * L * C + c
     o_row = out_ptr + row * L * 2 * C + d * C + c
     h = tl.zeros([BLOCK_C], dtype=tl.float32)
@@ -70,12 +80,9 @@ def _backward_kernel(
 ):
     """x (B, L, C); h, g (B, L, 2C); w, u (2, C). Writes dx (2, B, L, C) per direction and the partial
     sums dw, du, db (2, B, C) of this program's row."""
-    row = tl.program_id(0).to(tl.int64)
-    d = tl.program_id(2)
-    c = tl.program_id(1) * BLOCK_C + tl.arange(0, BLOCK_C)
-    m = c < C
-    w = tl.load(w_ptr + d * C + c, mask=m, other=0.0).to(tl.float32)
-    u = tl.load(u_ptr + d * C + c, mask=m, other=0.0).to(tl.float32)
+    row, d, c, m = _program(C, BLOCK_C)
+    w = _direction_row(w_ptr, d, c, m, C)
+    u = _direction_row(u_ptr, d, c, m, C)
     x_row = x_ptr + row * L * C + c
     h_row = h_ptr + row * L * 2 * C + d * C + c
     g_row = g_ptr + row * L * 2 * C + d * C + c
