@@ -6,7 +6,7 @@ The same recurrence and layout as the numba kernels of `diag_kernels`: x channel
 (B, L, 2C) = cat[fwd, bwd] on channels, float32 arithmetic (a bf16 or fp16 input under autocast is read
 as it is and widened), tanh as the same rational function (`diag_kernels.tanh32`). One program owns a
 (batch row, channel block, direction) and walks its time loop on the device, so a step costs no kernel
-launch: the torch formulation launches four tiny kernels per step and direction in each pass.
+launch: the torch formulation launches two small kernels per step and direction in each pass.
 
 The backward is the reverse-time recurrence dz_t = (dh_t + u * dz_{t+1}) * (1 - h_t^2) on the saved
 outputs. Each program writes its direction's part of dx and its row's partial sums of dw, du, db; the
