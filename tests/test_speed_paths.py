@@ -193,3 +193,58 @@ def test_rnn_skip_gives_the_same_through_nn_rnn_as_on_cpus_fast_path(monkeypatch
         results.append([out.detach()] + [p.grad.clone() for p in model.parameters()])
     for a, r in zip(*results, strict=True):
         torch.testing.assert_close(a, r, rtol=1e-9, atol=1e-11)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("p", [0.5, 0.2, 0.75])
+def test_cpu_dropout_draws_nn_dropouts_mask_and_leaves_the_generator_as_it(dtype, p):
+    from motorsweep.models.feedforward import Dropout
+
+    x = torch.randn(64, 300, dtype=dtype, requires_grad=True)
+    seed = torch.randn(64, 300, dtype=dtype)
+    results = []
+    for module in (torch.nn.Dropout(p), Dropout(p)):
+        torch.manual_seed(11)
+        x.grad = None
+        out = module(x)
+        out.backward(seed)
+        results.append([out.detach(), x.grad.clone(), torch.rand(4)])  # the last: the generator after
+    for a, r in zip(*results, strict=True):
+        assert torch.equal(a, r)
+    assert results[0][0].eq(0).any() and results[0][0].ne(0).any()
+    assert torch.equal(Dropout(p).eval()(x), x)
+
+
+def test_ffnn_trains_the_same_with_either_dropout():
+    from motorsweep.models import build_model
+    from motorsweep.models.feedforward import Dropout
+
+    runs = []
+    for plain in (False, True):
+        torch.manual_seed(2)
+        model = build_model({"name": "ffnn_shallow"}, 20, out_channels=3)
+        assert any(isinstance(m, Dropout) for m in model.net)
+        if plain:
+            model.net = torch.nn.Sequential(
+                *(torch.nn.Dropout(m.p) if isinstance(m, Dropout) else m for m in model.net))
+        opt = torch.optim.SGD(model.parameters(), lr=0.1)
+        for _ in range(3):
+            opt.zero_grad()
+            model(torch.randn(32, 3, 20)).square().mean().backward()
+            opt.step()
+        runs.append([p.detach().clone() for p in model.parameters()])
+    for a, r in zip(*runs, strict=True):
+        assert torch.equal(a, r)
+
+
+def test_flatten_gives_its_gradient_in_the_inputs_layout():
+    from motorsweep.models.nhwc import Flatten
+
+    base = torch.randn(4, 6, 1, 5, dtype=torch.float64).contiguous(memory_format=torch.channels_last)
+    x = base.squeeze(2).requires_grad_()  # (B, C, L) with C innermost, as the ConvNet's last map
+    seed = torch.randn(4, 30, dtype=torch.float64)
+    out = Flatten()(x)
+    assert torch.equal(out, x.detach().reshape(4, 30))  # channel-major order, as nn.Flatten
+    out.backward(seed)
+    assert x.grad.stride() == x.stride()
+    assert torch.equal(x.grad, seed.view(4, 6, 5))

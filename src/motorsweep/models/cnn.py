@@ -9,7 +9,7 @@ from torch import nn
 
 from motorsweep.config import min_conv_window  # noqa: F401  (re-exported: encdec, registry)
 from motorsweep.models.feedforward import mlp
-from motorsweep.models.nhwc import Conv1d, to_nhwc
+from motorsweep.models.nhwc import Conv1d, Flatten, to_nhwc
 
 
 def conv_lengths(window: int, kernels: Sequence[int], strides: Sequence[int]) -> list[int]:
@@ -59,7 +59,7 @@ class ConvNet(nn.Module):
         self.window, self.in_channels, self.out_channels = window, in_channels, out_channels
         self.convs = conv_stack(in_channels, channels, kernels, strides)
         width = channels[-1] * conv_lengths(window, kernels, strides)[-1]
-        self.head = nn.Sequential(nn.Flatten(), *mlp(width, head, out_channels, dropout))
+        self.head = nn.Sequential(Flatten(), *mlp(width, head, out_channels, dropout))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: (B, C_in, W) -> (B, C_out)."""

@@ -19,6 +19,33 @@ def to_nhwc(x: torch.Tensor) -> torch.Tensor:
     return x.unsqueeze(2).contiguous(memory_format=torch.channels_last)
 
 
+class Flatten(nn.Flatten):
+    """nn.Flatten whose gradient comes back in its input's memory layout.
+
+    Flattening a channels-last map copies it into channel-major order, so autograd's gradient arrives
+    channel-major; the ReLU before it then mixes two layouts in its backward, which took 3.1 ms (1
+    thread) instead of 0.26 for the Shallow CNN's last map (batch 256). One copy into the input's
+    layout here costs 0.28 ms.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.start_dim != 1 or self.end_dim != -1 or x.is_contiguous() or not x.requires_grad:
+            return super().forward(x)
+        return _FlattenKeepLayout.apply(x)
+
+
+class _FlattenKeepLayout(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x):
+        ctx.shape, ctx.stride = x.shape, x.stride()
+        return x.reshape(x.shape[0], -1)
+
+    @staticmethod
+    def backward(ctx, dy):
+        return torch.empty_strided(ctx.shape, ctx.stride, dtype=dy.dtype, device=dy.device).copy_(
+            dy.view(ctx.shape))
+
+
 class Conv1d(nn.Conv1d):
     """nn.Conv1d that also takes a channels-last (B, C, 1, L) map, as a 2-D convolution of height 1."""
 
