@@ -40,7 +40,7 @@ class _TanhRNN(torch.autograd.Function):
         x, w_ih, w_hh, h = ctx.saved_tensors
         length, n, c = x.shape
         size = h.shape[2]
-        dz = grad.contiguous(memory_format=torch.contiguous_format).clone()
+        dz = grad.clone(memory_format=torch.contiguous_format)  # one copy, whatever grad's layout
         slope = torch.addcmul(torch.ones((), dtype=h.dtype), h, h, value=-1.0)  # 1 - h^2
         order = range(length) if ctx.reverse else range(length - 1, -1, -1)
         nxt = None
