@@ -248,3 +248,41 @@ def test_flatten_gives_its_gradient_in_the_inputs_layout():
     out.backward(seed)
     assert x.grad.stride() == x.stride()
     assert torch.equal(x.grad, seed.view(4, 6, 5))
+
+
+@pytest.mark.parametrize("key", ["rnn_shallow", "lstm_deep"])
+@pytest.mark.parametrize("out_channels", [1, 3])
+def test_step_heads_fused_backward_matches_autograds(key, out_channels, monkeypatch):
+    from motorsweep.models import build_model, step_head
+
+    torch.manual_seed(out_channels)
+    model = build_model({"name": key}, 23, out_channels=out_channels).double()
+    x = torch.randn(5, 3, 23, dtype=torch.float64, requires_grad=True)
+    seed = torch.randn(5, out_channels, 23, dtype=torch.float64)
+    results = []
+    for fast in (True, False):
+        assert step_head.fused(model.head, torch.zeros(1, 32, dtype=torch.float64, requires_grad=True))
+        if not fast:
+            monkeypatch.setattr(step_head, "fused", lambda head, h: False)
+        model.zero_grad(set_to_none=True)
+        x.grad = None
+        out = model(x)
+        out.backward(seed)
+        results.append([out.detach(), x.grad.clone()] + [p.grad.clone() for p in model.parameters()])
+    assert torch.equal(results[0][0], results[1][0])  # the forward is the module's own
+    for a, r in zip(*results, strict=True):
+        torch.testing.assert_close(a, r, rtol=1e-10, atol=1e-12)
+
+
+def test_step_head_keeps_the_plain_path_where_it_does_not_apply():
+    from motorsweep.models import step_head
+
+    h = torch.randn(2, 7, 32, requires_grad=True)
+    two = torch.nn.Sequential(torch.nn.Linear(32, 16), torch.nn.ReLU(), torch.nn.Linear(16, 8),
+                              torch.nn.ReLU(), torch.nn.Linear(8, 1))
+    one = torch.nn.Sequential(torch.nn.Linear(32, 16), torch.nn.ReLU(inplace=True), torch.nn.Linear(16, 1))
+    assert not step_head.fused(two, h)
+    assert step_head.fused(one, h)
+    with torch.no_grad():
+        assert not step_head.fused(one, h)
+    assert torch.equal(step_head.step_head(one, h), one(h))

@@ -136,7 +136,7 @@ class _DiagBiRecurrence(torch.autograd.Function):
         return dx, dw, du, db, None
 
 
-def _numba_threads() -> int:
+def numba_threads() -> int:
     """Give numba's pool as many threads as torch's intra-op pool (within the cores numba started).
 
     With numba's OpenMP layer, launching its pool (on first use) resets OpenMP's thread count, which is
@@ -168,7 +168,7 @@ class _DiagBiRecurrenceNumba(torch.autograd.Function):
     def forward(ctx, x, w, u, b):
         xl = x.detach().transpose(1, 2).contiguous()  # (B, L, C): free when x is channels last
         out = xl.new_empty(xl.shape[0], xl.shape[1], 2 * xl.shape[2])
-        _numba_threads()
+        numba_threads()
         diag_kernels.forward(
             xl.numpy(), _both_directions(w), _both_directions(u), _both_directions(b), out.numpy()
         )
@@ -183,7 +183,7 @@ class _DiagBiRecurrenceNumba(torch.autograd.Function):
         gl = grad.transpose(1, 2).contiguous()
         dx = torch.empty_like(xl)
         partial = [xl.new_empty(n, 2, c) for _ in range(3)]  # dw, du, db per batch row and direction
-        _numba_threads()
+        numba_threads()
         diag_kernels.backward(
             xl.numpy(),
             out.numpy(),

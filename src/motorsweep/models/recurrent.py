@@ -7,6 +7,8 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from .step_head import step_head
+
 
 class RecurrentNet(nn.Module):
     """Stacked nn.RNN / nn.LSTM over the window, then the same small MLP at every step.
@@ -49,4 +51,4 @@ class RecurrentNet(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: (B, C_in, W) -> (B, C_out, W)."""
         h, _ = self.rnn(x.transpose(1, 2))  # (B, W, hidden)
-        return self.head(h).transpose(1, 2)
+        return step_head(self.head, h).transpose(1, 2)  # on CPU with a fused backward (`step_head`)
