@@ -34,7 +34,7 @@ import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
-from motorsweep.models import MODELS, build_model
+from motorsweep.models import MODELS, build_model, step_head
 from motorsweep.train.loop import reuse_freed_memory
 
 SGEMM_N = 2048
@@ -74,7 +74,8 @@ def fused_alone(cell: str, layers: int, x: torch.Tensor) -> Callable[[], None]:
 
 
 def flops_of(step: Callable[[], None]) -> float:
-    with FlopCounterMode(display=False) as counter:
+    # the RNN/LSTM heads' plain modules, whose backward products the counter sees (the fused one is numba)
+    with FlopCounterMode(display=False) as counter, step_head.unfused():
         step()
     return float(counter.get_total_flops())
 

@@ -88,12 +88,12 @@ def flops(key: str, window: int, cfg) -> dict[str, float]:
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
-    from motorsweep.models import build_model, default_config
+    from motorsweep.models import build_model, default_config, step_head
     from motorsweep.signals import SAMPLE_RATE_HZ
     from motorsweep.train.evaluate import predict_experiment, scored_steps
 
     def count(fn) -> float:
-        with FlopCounterMode(display=False) as fc:
+        with FlopCounterMode(display=False) as fc, step_head.unfused():  # the heads' plain modules
             fn()
         return float(fc.get_total_flops())
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 
 import pytest
@@ -252,7 +253,7 @@ def test_flatten_gives_its_gradient_in_the_inputs_layout():
 
 @pytest.mark.parametrize("key", ["rnn_shallow", "lstm_deep"])
 @pytest.mark.parametrize("out_channels", [1, 3])
-def test_step_heads_fused_backward_matches_autograds(key, out_channels, monkeypatch):
+def test_step_heads_fused_backward_matches_autograds(key, out_channels):
     from motorsweep.models import build_model, step_head
 
     torch.manual_seed(out_channels)
@@ -260,14 +261,14 @@ def test_step_heads_fused_backward_matches_autograds(key, out_channels, monkeypa
     x = torch.randn(5, 3, 23, dtype=torch.float64, requires_grad=True)
     seed = torch.randn(5, out_channels, 23, dtype=torch.float64)
     results = []
+    probe = torch.zeros(1, 32, dtype=torch.float64, requires_grad=True)
     for fast in (True, False):
-        assert step_head.fused(model.head, torch.zeros(1, 32, dtype=torch.float64, requires_grad=True))
-        if not fast:
-            monkeypatch.setattr(step_head, "fused", lambda head, h: False)
-        model.zero_grad(set_to_none=True)
-        x.grad = None
-        out = model(x)
-        out.backward(seed)
+        with contextlib.nullcontext() if fast else step_head.unfused():
+            assert step_head.fused(model.head, probe) == fast
+            model.zero_grad(set_to_none=True)
+            x.grad = None
+            out = model(x)
+            out.backward(seed)
         results.append([out.detach(), x.grad.clone()] + [p.grad.clone() for p in model.parameters()])
     assert torch.equal(results[0][0], results[1][0])  # the forward is the module's own
     for a, r in zip(*results, strict=True):

@@ -15,6 +15,8 @@ and thread count.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numba
 import numpy as np
 import torch
@@ -25,6 +27,7 @@ from torch.autograd.function import once_differentiable
 from .diag_rnn import numba_threads
 
 PARTS = 16  # row blocks with their own partial sums of dW2 and db1: the parallel tasks
+_enabled = True
 
 
 @numba.njit(cache=True, parallel=True)
@@ -79,7 +82,8 @@ class _StepHead(torch.autograd.Function):
 def fused(head: nn.Sequential, h: torch.Tensor) -> bool:
     """Whether `step_head` takes the fused path: CPU, autograd on, float32/64, one hidden layer."""
     return (
-        h.device.type == "cpu"
+        _enabled
+        and h.device.type == "cpu"
         and torch.is_grad_enabled()
         and h.dtype in (torch.float32, torch.float64)
         and len(head) == 3
@@ -89,6 +93,17 @@ def fused(head: nn.Sequential, h: torch.Tensor) -> bool:
         and head[0].bias is not None
         and head[2].bias is not None
     )
+
+
+@contextmanager
+def unfused():
+    """Inside, heads run their plain modules: a FLOP counter then sees the backward's products too."""
+    global _enabled
+    before, _enabled = _enabled, False
+    try:
+        yield
+    finally:
+        _enabled = before
 
 
 def step_head(head: nn.Sequential, h: torch.Tensor) -> torch.Tensor:
