@@ -77,5 +77,6 @@ def tanh_rnn(rnn: nn.RNN, x: torch.Tensor) -> torch.Tensor:
     for suffix in ("", "_reverse")[: 2 if rnn.bidirectional else 1]:
         names = (f"{n}_l0{suffix}" for n in ("weight_ih", "weight_hh", "bias_ih", "bias_hh"))
         outs.append(_TanhRNN.apply(xt, *(getattr(rnn, name) for name in names), suffix != ""))
-    out = outs[0] if len(outs) == 1 else torch.cat(outs, dim=2)
-    return out.transpose(0, 1).contiguous()
+    if len(outs) == 1:
+        return outs[0].transpose(0, 1).contiguous()
+    return torch.cat([o.transpose(0, 1) for o in outs], dim=2)  # one copy: concatenated batch-major
