@@ -43,7 +43,7 @@ class _FlattenKeepLayout(torch.autograd.Function):
     @staticmethod
     def backward(ctx, dy):
         return torch.empty_strided(ctx.shape, ctx.stride, dtype=dy.dtype, device=dy.device).copy_(
-            dy.view(ctx.shape))
+            dy.reshape(ctx.shape))
 
 
 class Conv1d(nn.Conv1d):

@@ -4,10 +4,11 @@ The head runs on every time step of every window (25,600 rows for a batch of 256
 (rows, 256) hidden activations are tens of MB, and autograd's backward walks them five times: the
 last Linear's input gradient (an outer product), the ReLU mask, that Linear's weight gradient, the
 first Linear's bias gradient, each a separate pass through memory. Here one numba pass does all four
-per row while the row is in cache; the first Linear's weight and input gradients stay two GEMMs.
+per row while the row is in cache; the first Linear's weight and input gradients stay two GEMMs,
+the weight's as (x^T d)^T, which MKL runs 1.3x faster than d^T x for this skinny shape (K = 32).
 The forward is nn.Sequential's own ops (the same bits); the backward matches autograd's to round-off
 (its sums run in another order; tested in float64). Measured in the benchmarks' training step (batch
-256, W = 100, interleaved in one process): 1.06-1.17x faster at 1 and 2 threads.
+256, W = 100, interleaved in one process): 1.05-1.16x faster at 1 and 2 threads.
 
 fastmath stays off and the row partition is fixed (PARTS), so the sums come out the same on every run
 and thread count.
