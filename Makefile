@@ -5,6 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 # torch first, pinned to the CPU build on this machine's disk; an unpinned torch pulls a multi-GB CUDA build.
 TORCH_SPEC ?= torch==2.13.0
+PORT ?= 5000
 EXTRAS ?= dev,launchers,parquet
 S ?= benchmarks
 ARGS ?=
@@ -17,7 +18,7 @@ SWEEPS := benchmarks encdec loss finetune
 .PHONY: help install demo test test-slow test-all test-cluster cluster-stop bench bench-all gpu-check gpu-bf16 data plot ui sweep sweeps tables reproduce study lint clean
 
 help: ## list the targets
-	@grep -E '^[a-z0-9-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-10s %s\n", $$1, $$2}'
+	@grep -E '^[a-z0-9-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-13s %s\n", $$1, $$2}'
 
 # pip shows its own progress (no --quiet); each stage prints its elapsed time.
 $(VENV)/.installed: pyproject.toml
@@ -28,10 +29,10 @@ $(VENV)/.installed: pyproject.toml
 	stage "3/4 $(TORCH_SPEC) (the largest download)"; $(PY) -m pip install --progress-bar on $(TORCH_SPEC); \
 	stage "4/4 motorsweep and its extras [$(EXTRAS)]"; $(PY) -m pip install --progress-bar on -e ".[$(EXTRAS)]"; \
 	touch $@; stage "done"
-	@echo "To use motorsweep's commands in this shell:  . $(VENV)/bin/activate"
+	@echo "To use motorsweep's commands in this shell:  . $(VENV)/bin/activate   (README commands use python -m ...)"
 
 install: $(VENV)/.installed ## create .venv and install torch (CPU) + motorsweep with its extras
-	@test -n "$$VIRTUAL_ENV" || echo "Then, in each new shell:  . $(VENV)/bin/activate   (README commands use python -m ...)"
+	@test -n "$$VIRTUAL_ENV" || echo "(make runs .venv's python; for the README's python -m commands:  . $(VENV)/bin/activate)"
 
 demo: install ## the main job at the small scale: tiny dataset, a sweep of all 14 variants, tables and figures
 	$(PY) -m motorsweep.data generate dataset=tiny
@@ -85,8 +86,8 @@ plot: install ## Figure 1 of a dataset: make plot D=tiny
 	$(PY) -m motorsweep.data plot dataset=$(or $(D),tiny) $(ARGS)
 
 # the store and artifact folder under the root, as motorsweep.paths names them
-ui: install ## MLflow UI on 127.0.0.1:5000 against the store under the root
-	$(VENV)/bin/mlflow ui --host 127.0.0.1 --port 5000 \
+ui: install ## MLflow UI on 127.0.0.1:5000 against the store under the root (another port: PORT=5001)
+	$(VENV)/bin/mlflow ui --host 127.0.0.1 --port $(PORT) \
 	  --backend-store-uri "$$($(PY) -c 'from motorsweep import paths; print(paths.default_tracking_uri())')" \
 	  --default-artifact-root "$$($(PY) -c 'from motorsweep import paths; print(paths.artifacts_dir())')"
 

@@ -57,7 +57,7 @@ def test_quick_start_runs_as_written_in_a_fresh_shell(home, tmp_path):
     proc = subprocess.run(["bash", "-lc", script], env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, f"{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
     assert (work / "mlflow.db").is_file() and (work / "reports" / "index.html").is_file()
-    assert "read 1 runs" in proc.stdout
+    assert "read 1 run (" in proc.stdout
     print(f"quick start: {time.perf_counter() - t0:.1f} s")
 
 

@@ -89,7 +89,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"warning: {selection.problem}; the tables show dashes", file=sys.stderr)
     t_read = time.perf_counter() - t0
     report = build_report(selection, args.out or paths.reports_dir(), loss=args.loss, dataset=args.dataset)
-    print(f"read {len(selection.records)} runs ({selection.source}) from {selection.tracking_uri}")
+    n = len(selection.records)
+    print(f"read {n} run{'' if n == 1 else 's'} ({selection.source}) from {selection.tracking_uri}")
     for path in report.files:
         print(f"wrote {path}")
     for fig in report.figures:

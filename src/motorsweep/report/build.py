@@ -62,10 +62,11 @@ def _index(selection: Selection, report: Report, out_dir: Path) -> Path:
         lines += [f"{claims_mod.NO_RUNS}", ""]
     n_failed = sum(r.status in FAILED_STATES for r in recs)
     n_running = sum(r.status == "RUNNING" for r in recs)
+    n_finished = sum(r.status == FINISHED for r in recs)
     lines += [
         "## Runs read",
         "",
-        f"{len(recs)} runs: {sum(r.status == FINISHED for r in recs)} finished, {n_failed} failed, "
+        f"{len(recs)} run{'' if len(recs) == 1 else 's'}: {n_finished} finished, {n_failed} failed, "
         f"{n_running} running.",
         "",
     ]
