@@ -1,7 +1,7 @@
 """Training-step speed of the 14 models against the same process's SGEMM rate: one table.
 
     python bench/bench_models.py [--threads 1,2] [--reps 3] [--batch 256] [--window 100] [--quick]
-                                 [--device cpu|cuda]
+                                 [--device cpu|cuda] [--bf16]
 
 A training step is forward, backward and an SGD step, with an MSE loss, batch 256, W = 100 (the issue's
 protocol). GFLOP per step come from torch.utils.flop_counter.FlopCounterMode (matmuls and convolutions;
@@ -20,6 +20,8 @@ repetitions of all rows are interleaved so a load change hits them alike (each t
 untimed one of the same row, as steps follow each other in training), the load average is printed
 before and after each thread count, and the ratios are what to compare. --quick: batch 64, three
 repetitions, one thread (1 thread is the least disturbed by other processes), no step-by-step row.
+--bf16: every model once more under bf16 autocast (`<model> bf16` rows, in the same round-robin; on CPU
+what `trainer.cpu_amp` runs), and below the table each model's float32 step over its bf16 one.
 """
 
 from __future__ import annotations
@@ -45,13 +47,16 @@ def sync(device: torch.device) -> None:
         torch.cuda.synchronize()
 
 
-def training_step(model: nn.Module, x: torch.Tensor) -> Callable[[], None]:
-    """A zero-argument callable: one forward + backward + SGD step of `model` on `x` (MSE to zero)."""
+def training_step(model: nn.Module, x: torch.Tensor, bf16: bool = False) -> Callable[[], None]:
+    """A zero-argument callable: one forward + backward + SGD step of `model` on `x` (MSE to zero),
+    under bf16 autocast if asked."""
     opt = torch.optim.SGD(model.parameters(), lr=1e-6)
 
     def step() -> None:
         opt.zero_grad(set_to_none=True)
-        model(x).square().mean().backward()
+        with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=bf16):
+            out = model(x)
+        out.float().square().mean().backward()
         opt.step()
 
     return step
@@ -101,10 +106,13 @@ def interleaved(steps: dict[str, Callable[[], None]], reps: int, device: torch.d
     return {name: statistics.median(t) for name, t in times.items()}
 
 
-def rows(batch: int, window: int, device: torch.device, step_by_step: bool) -> dict[str, Callable]:
+def rows(batch: int, window: int, device: torch.device, step_by_step: bool, bf16: bool = False) -> dict:
     torch.manual_seed(0)
     x = torch.randn(batch, 3, window, device=device)
     steps = {key: training_step(build_model({"name": key}, window).to(device), x) for key in MODELS}
+    if bf16:
+        for key in MODELS:
+            steps[f"{key} bf16"] = training_step(build_model({"name": key}, window).to(device), x, True)
     if step_by_step:
         ref = build_model({"name": "encdec_diag_birnn_skip", "diag_impl": "reference"}, window).to(device)
         steps["diag (step-by-step ref)"] = training_step(ref, x)
@@ -125,6 +133,7 @@ def main() -> None:
     ap.add_argument("--window", type=int, default=100)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--quick", action="store_true", help="batch 64, 3 reps, 1 thread: a short run")
+    ap.add_argument("--bf16", action="store_true", help="also every model under bf16 autocast")
     args = ap.parse_args()
     if args.quick:
         args.batch, args.reps, args.threads = 64, 3, "1"
@@ -132,7 +141,7 @@ def main() -> None:
     # as training does (train/job.py, train/loop.py): denormals flushed, freed buffers kept in the heap
     torch.set_flush_denormal(True)
     reuse_freed_memory()
-    steps = rows(args.batch, args.window, device, step_by_step=not args.quick)
+    steps = rows(args.batch, args.window, device, step_by_step=not args.quick, bf16=args.bf16)
     flops = {name: flops_of(fn) for name, fn in steps.items()}
     threads = [int(t) for t in args.threads.split(",")]
     results = {}
@@ -178,6 +187,9 @@ def main() -> None:
             f"{', '.join(ratios)} (target <= 1.2; floor: the kernel plus the per-step head's FLOPs at "
             "SGEMM's rate)"
         )
+        if args.bf16:
+            ratio = ", ".join(f"{key} {t[key] / t[f'{key} bf16']:.2f}x" for key in MODELS)
+            print(f"{n} thread(s): float32 step / bf16 autocast step: {ratio}")
 
 
 if __name__ == "__main__":

@@ -1,13 +1,16 @@
 """bf16 autocast against float32 on the smoke sweep: is bf16 exact enough for each of the 14 models?
 
-    python bench/gpu_bf16.py [--device cuda] [--models all] [--dataset tiny] [--seed 0]
+    python bench/gpu_bf16.py [--device cuda] [--models all] [--dataset tiny] [--trainer smoke] [--seed 0]
 
 The demo sweep's jobs (all 14 models at W = 100, all three targets, the smoke trainer, the TV-MSE loss,
 the tiny dataset, generated here if missing), each trained twice from the same seed, once in float32
 and once under bf16 autocast, then scored in float32 on the test split. Prints the mean test MAE,
 SMAPE and R^2 of both and their difference, and each training's wall time. No MLflow: it runs the
 trainer and the scoring directly, so an offline CUDA machine needs only what bench/gpu_check.sh needs.
-On CPU, autocast is off in both (a dry run: the two columns agree exactly).
+On CPU the bf16 column autocasts where the CPU has bf16 in hardware (`trainer.cpu_amp`); elsewhere both
+columns are float32 (a dry run: they agree exactly). `--trainer study` trains to the plateau, which is
+the comparison that counts: the smoke trainer's few steps leave models whose metrics move a lot with
+any change of round-off.
 """
 
 from __future__ import annotations
@@ -32,11 +35,11 @@ from motorsweep.train.loop import fit, precision_name
 WINDOW = 100
 
 
-def trainer(device: str, amp: bool) -> TrainerConfig:
-    """conf/trainer/smoke.yaml as a TrainerConfig, on `device`, autocast as asked."""
-    smoke = OmegaConf.load(paths.CONF_DIR / "trainer" / "smoke.yaml")
-    cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainerConfig), smoke))
-    cfg.device, cfg.amp, cfg.progress = device, amp, False
+def trainer(device: str, amp: bool, name: str = "smoke") -> TrainerConfig:
+    """conf/trainer/<name>.yaml as a TrainerConfig, on `device`, autocast (on CPU too) as asked."""
+    node = OmegaConf.load(paths.CONF_DIR / "trainer" / f"{name}.yaml")
+    cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainerConfig), node))
+    cfg.device, cfg.amp, cfg.cpu_amp, cfg.progress = device, amp, amp, False
     return cfg
 
 
@@ -45,6 +48,7 @@ def main() -> int:
     ap.add_argument("--device", default="cuda")
     ap.add_argument("--models", default="all", help="comma-separated model keys, or all")
     ap.add_argument("--dataset", default="tiny")
+    ap.add_argument("--trainer", default="smoke", help="a conf/trainer preset: smoke, cpu, study, ...")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     if args.device.startswith("cuda") and not torch.cuda.is_available():
@@ -57,13 +61,13 @@ def main() -> int:
     loss_fn = make_loss({"name": "tv_mse"})  # conf/loss/tv_mse.yaml fills its options
     in_idx, tgt_idx = channel_index(list(INPUTS)), channel_index(list(TARGETS))
     arrays = {s: normalised_arrays(ds, s, normaliser) for s in ("train", "val")}
-    tcfgs = {amp: trainer(args.device, amp) for amp in (False, True)}
+    tcfgs = {amp: trainer(args.device, amp, args.trainer) for amp in (False, True)}
     train_ds = WindowDataset(arrays["train"], in_idx, tgt_idx, WINDOW, tcfgs[False].train_stride)
     val_ds = WindowDataset(arrays["val"], in_idx, tgt_idx, WINDOW, 1)
     test = ds.arrays("test")
-    names = [precision_name(device, amp) for amp in (False, True)]
+    names = [precision_name(device, amp, cpu=amp) for amp in (False, True)]
     print(
-        f"{args.dataset} dataset, W = {WINDOW}, targets {', '.join(TARGETS)}, smoke trainer, "
+        f"{args.dataset} dataset, W = {WINDOW}, targets {', '.join(TARGETS)}, {args.trainer} trainer, "
         f"seed {args.seed}, device {device}: mean over the targets of the test split's metrics"
     )
     head = f"{'model':<24}"

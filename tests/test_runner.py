@@ -421,6 +421,25 @@ def test_device_and_precision_are_tags_and_part_of_the_identity(home, store):
     assert config.config_hash(cfg, {**here, "device": "cuda"}) != tags["motorsweep.config_hash"]
 
 
+def test_cpu_bf16_is_asked_for_and_is_its_own_identity(home, store):
+    from motorsweep.train.job import run_job
+    from motorsweep.train.loop import cpu_bf16_native
+
+    base = ["model=encdec_shallow", "window=30", f"mlflow.tracking_uri={store}", *FAST]
+    fp32, bf16 = compose_run(base), compose_run([*base, "trainer.cpu_amp=true"])
+    # the flag alone is no identity: the precision it resolves to is (float32 on a CPU without bf16)
+    here = {"init_from": None, "device": "cpu", "precision": "fp32", "dataset_digest": "d"}
+    assert config.config_hash(fp32, here) == config.config_hash(bf16, here)
+    if not cpu_bf16_native():
+        pytest.skip("this CPU has no bf16 in hardware: trainer.cpu_amp keeps float32")
+    out = run_job(bf16)
+    tags = MlflowClient(store).get_run(out["run_id"]).data.tags
+    assert tags["motorsweep.precision"] == "bf16"
+    assert json.loads(tags["motorsweep.settings"])["precision"] == "cpu/bf16"
+    assert run_job(bf16)["status"] == "skipped"  # found again by its identity
+    assert run_job(fp32)["status"] == "finished"  # a float32 run is another one
+
+
 def test_first_batch_cost_counts_from_the_jobs_own_start(home, store):
     # two jobs in one process (as a sweep runs them): the second's cost/first_batch_s must not include
     # the first job, while cost/process_first_batch_s (from process start) does

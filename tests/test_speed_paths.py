@@ -8,6 +8,7 @@ import sys
 import pytest
 import torch
 
+from motorsweep.models import MODELS
 from motorsweep.train.loop import reuse_freed_memory
 
 
@@ -287,3 +288,51 @@ def test_step_head_keeps_the_plain_path_where_it_does_not_apply():
     with torch.no_grad():
         assert not step_head.fused(one, h)
     assert torch.equal(step_head.step_head(one, h), one(h))
+
+
+@pytest.mark.parametrize("key", MODELS)
+def test_cpu_fast_paths_run_under_autocast(key):
+    """Under CPU bf16 autocast (the user's choice; training itself stays float32 on CPU) the fast paths
+    step aside or widen their input, so every model trains and lands near its float32 result."""
+    from motorsweep.models import build_model, min_window
+
+    window = max(40, min_window({"name": key}))
+    torch.manual_seed(0)
+    model = build_model({"name": key}, window).eval()  # eval: no dropout draws to tell the runs apart
+    x = torch.randn(4, 3, window)
+    ref = model(x)
+    ref.square().mean().backward()
+    ref_grad = torch.cat([p.grad.flatten() for p in model.parameters()])
+    model.zero_grad()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = model(x)
+    out.float().square().mean().backward()
+    grad = torch.cat([p.grad.flatten() for p in model.parameters()]).float()
+    assert (out.float() - ref).norm() <= 0.05 * ref.norm()
+    assert torch.isfinite(grad).all()
+    assert torch.nn.functional.cosine_similarity(grad, ref_grad, dim=0) > 0.95
+
+
+@pytest.mark.parametrize("key", ["ffnn_shallow", "cnn_shallow", "encdec_diag_birnn_skip"])
+def test_cpu_bf16_training_repeats_bit_for_bit(key):
+    """trainer.cpu_amp: the same seed gives the same weights under CPU bf16 autocast, as in float32."""
+    from motorsweep.models import build_model, min_window
+    from motorsweep.train.loop import cpu_bf16_native
+
+    if not cpu_bf16_native():
+        pytest.skip("this CPU has no bf16 in hardware")
+    window = max(30, min_window({"name": key}))
+    runs = []
+    for _ in range(2):
+        torch.manual_seed(3)
+        model = build_model({"name": key}, window)
+        opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+        for _ in range(3):
+            opt.zero_grad()
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                loss = model(torch.randn(16, 3, window)).float().square().mean()
+            loss.backward()
+            opt.step()
+        runs.append([p.detach().clone() for p in model.parameters()])
+    for a, b in zip(*runs, strict=True):
+        assert torch.equal(a, b)

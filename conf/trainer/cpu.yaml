@@ -13,4 +13,5 @@ windows_per_epoch: 4096
 val_windows: 2048
 device: auto
 amp: true
+cpu_amp: false  # true: bf16 autocast on a CPU with bf16 in hardware too (off: float32 on every CPU)
 num_workers: 0

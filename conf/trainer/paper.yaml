@@ -12,4 +12,5 @@ windows_per_epoch: 2000000
 val_windows: 200000
 device: auto
 amp: true
+cpu_amp: false  # true: bf16 autocast on a CPU with bf16 in hardware too (off: float32 on every CPU)
 num_workers: 0

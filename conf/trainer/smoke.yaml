@@ -11,6 +11,7 @@ windows_per_epoch: 512
 val_windows: 256
 device: auto
 amp: true
+cpu_amp: false  # true: bf16 autocast on a CPU with bf16 in hardware too (off: float32 on every CPU)
 num_workers: 0
 threads: 1
 progress: false

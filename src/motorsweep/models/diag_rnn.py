@@ -11,7 +11,7 @@ Four implementations of the one recurrence, all (B, C, L) -> (B, 2C, L):
 - `diag_birnn` on CPU: the numba kernels of `diag_kernels`, one compiled pass forward and one backward
   (batch rows in parallel, channels as SIMD lanes; time stays sequential, since tanh admits no exact
   parallel scan), reading the channels-last convolution's output (B, L, C) as it is and writing the
-  result channels last (other layouts are copied once).
+  result channels last (other layouts are copied once); float32/64 (a bf16 or fp16 input is widened).
 - `diag_birnn` on CUDA: the Triton kernels of `diag_triton`, the same two passes with the time loop on
   the device (float32 arithmetic; a bf16 input under autocast is widened).
 - `diag_birnn_torch`, where Triton is missing (and for float64 on CUDA): torch ops in a custom autograd
@@ -205,7 +205,9 @@ def diag_birnn(x: torch.Tensor, w: torch.Tensor, u: torch.Tensor, b: torch.Tenso
     x: (B, C, L); w, u, b: (C,) shared by both directions or (2, C) per direction (row 0 forward).
     Returns (B, 2C, L) = cat[forward, backward] on channels.
     """
-    if x.device.type == "cpu" and x.dtype in (torch.float32, torch.float64):
+    if x.device.type == "cpu":
+        if x.dtype not in (torch.float32, torch.float64):  # bf16 or fp16 (autocast): widened, as on CUDA
+            x, w, u, b = (t.float() for t in (x, w, u, b))
         return _DiagBiRecurrenceNumba.apply(x, w, u, b)
     kernels = _triton_kernels() if x.device.type == "cuda" and x.dtype != torch.float64 else None
     if kernels is not None:

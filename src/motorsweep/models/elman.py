@@ -59,10 +59,12 @@ class _TanhRNN(torch.autograd.Function):
 
 
 def supported(rnn: nn.Module, x: torch.Tensor) -> bool:
-    """Whether `tanh_rnn` runs this module on this input: CPU, a one-layer tanh nn.RNN with biases."""
+    """Whether `tanh_rnn` runs this module on this input: CPU, a one-layer tanh nn.RNN with biases, no
+    autocast (nn.RNN runs autocast's dtype there)."""
     return (
         type(rnn) is nn.RNN
         and x.device.type == "cpu"
+        and not torch.is_autocast_enabled("cpu")
         and rnn.num_layers == 1
         and rnn.nonlinearity == "tanh"
         and rnn.bias

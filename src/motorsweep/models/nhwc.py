@@ -62,7 +62,8 @@ class ConvTranspose1d(nn.ConvTranspose1d):
         if x.dim() != 4:
             return super().forward(x, output_size)
         wide = self.in_channels >= 128 and self.kernel_size[0] <= 5
-        if wide and self.stride[0] == 1 and x.device.type == "cpu":
+        # (under CPU autocast the plain op, which autocast casts; the GEMM path is float32/64 only)
+        if wide and self.stride[0] == 1 and x.device.type == "cpu" and not torch.is_autocast_enabled("cpu"):
             return _ConvTransposeGemmWeightGrad.apply(x, self.weight, self.bias)
         stride, padding = (1, self.stride[0]), (0, self.output_padding[0])
         return F.conv_transpose2d(x, self.weight.unsqueeze(2), self.bias, stride, output_padding=padding)

@@ -161,7 +161,8 @@ def prepare(cfg: RunConfig) -> Job:
     experiment_id = tracking.ensure_experiment(cfg.mlflow.experiment)
     device = pick_device(cfg.trainer.device)
     # an evaluation run only scores, in float32 (evaluate_split runs no autocast)
-    precision = precision_name(device, cfg.trainer.amp) if cfg.mode == "train" else "fp32"
+    trainer = cfg.trainer
+    precision = precision_name(device, trainer.amp, trainer.cpu_amp) if cfg.mode == "train" else "fp32"
     init_run = resolve_init_from(cfg)
     if init_run:
         check_source_run(cfg, init_run)

@@ -69,23 +69,31 @@ def reuse_freed_memory() -> bool:
     return bool(libc.mallopt(_M_MMAP_THRESHOLD, 1 << 30) and libc.mallopt(_M_TRIM_THRESHOLD, (1 << 31) - 1))
 
 
-def autocast_dtype(device: torch.device, enabled: bool) -> torch.dtype | None:
+def cpu_bf16_native() -> bool:
+    """Whether this CPU computes bf16 in hardware (AVX512-BF16 or AMX), so bf16 autocast pays there."""
+    return torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
+
+
+def autocast_dtype(device: torch.device, enabled: bool, cpu: bool = False) -> torch.dtype | None:
     """The dtype training autocasts to on `device` (None: float32 throughout).
 
-    bf16 needs no gradient scaler; CPU runs stay in float32 so results are reproducible."""
+    CUDA: bf16 (no gradient scaler needed), fp16 where bf16 is missing. CPU runs stay in float32, so
+    results are the same on every CPU, unless `cpu` asks for bf16 and the CPU has it in hardware
+    (`trainer.cpu_amp`)."""
     if enabled and device.type == "cuda":
         return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+    if enabled and cpu and device.type == "cpu" and cpu_bf16_native():
+        return torch.bfloat16
     return None
 
 
-def precision_name(device: torch.device, enabled: bool) -> str:
+def precision_name(device: torch.device, enabled: bool, cpu: bool = False) -> str:
     """ "fp32", "bf16" or "fp16": what `autocast_dtype` resolves to, as a tag and a hash field."""
-    dtype = autocast_dtype(device, enabled)
+    dtype = autocast_dtype(device, enabled, cpu)
     return {None: "fp32", torch.bfloat16: "bf16", torch.float16: "fp16"}[dtype]
 
 
-def _autocast(device: torch.device, enabled: bool):
-    dtype = autocast_dtype(device, enabled)
+def _autocast(device: torch.device, dtype: torch.dtype | None):
     return nullcontext() if dtype is None else torch.autocast(device.type, dtype=dtype)
 
 
@@ -132,8 +140,8 @@ def make_schedule(opt: torch.optim.Optimizer, cfg: TrainerConfig):
 
 
 @torch.no_grad()
-def mean_loss(model, loss_fn, loader, device, amp: bool) -> float:
-    """The loss of the whole set of (x, y) batches in `loader`.
+def mean_loss(model, loss_fn, loader, device, amp: bool, cpu_amp: bool = False) -> float:
+    """The loss of the whole set of (x, y) batches in `loader` (autocast as `autocast_dtype` resolves).
 
     A loss from `make_loss` adds its numerator and denominator over the batches and divides once (for
     tv_mse: sum w*se / sum w), so the value does not depend on how the set is cut into batches. Any other
@@ -141,9 +149,10 @@ def mean_loss(model, loss_fn, loader, device, amp: bool) -> float:
     model.eval()
     sums = loss_sums(loss_fn)
     num, den = 0.0, 0.0
+    dtype = autocast_dtype(device, amp, cpu_amp)
     for x, y in loader:
         x, y = x.to(device, non_blocking=True), y.to(device, non_blocking=True)
-        with _autocast(device, amp):
+        with _autocast(device, dtype):
             pred = model(x).float()
         if sums is None:
             num, den = num + float(loss_fn(pred, y)) * len(x), den + len(x)
@@ -180,6 +189,7 @@ def fit(
 
     reuse_freed_memory()
     model.to(device)
+    dtype = autocast_dtype(device, cfg.amp, cfg.cpu_amp)
     opt = make_optimizer(model, cfg)
     schedule = make_schedule(opt, cfg)
     best_state, best_epoch, best_val = copy.deepcopy(model.state_dict()), 0, math.inf
@@ -200,7 +210,7 @@ def fit(
                 x, y = x.to(device, non_blocking=True), y.to(device, non_blocking=True)
                 if first_batch_at is None:
                     first_batch_at = time.time()
-                with _autocast(device, cfg.amp):
+                with _autocast(device, dtype):
                     loss = loss_fn(model(x).float(), y)
                 step += 1
                 if nan_at_step is not None and step >= nan_at_step:
@@ -218,7 +228,8 @@ def fit(
                 bar.update(1, extra=f"loss {total / seen:.4g}")
         train_time = time.perf_counter() - t0
         val_loss = mean_loss(
-            model, loss_fn, batches(val_ds, val_idx, max(cfg.batch_size, 1024)), device, cfg.amp
+            model, loss_fn, batches(val_ds, val_idx, max(cfg.batch_size, 1024)), device, cfg.amp,
+            cfg.cpu_amp,
         )
         if not math.isfinite(val_loss):
             raise NonFiniteLoss(f"validation loss is {val_loss} at epoch {epoch}")
