@@ -77,9 +77,8 @@ def cpu_bf16_native() -> bool:
 def autocast_dtype(device: torch.device, enabled: bool, cpu: bool = False) -> torch.dtype | None:
     """The dtype training autocasts to on `device` (None: float32 throughout).
 
-    CUDA: bf16 (no gradient scaler needed), fp16 where bf16 is missing. CPU runs stay in float32, so
-    results are the same on every CPU, unless `cpu` asks for bf16 and the CPU has it in hardware
-    (`trainer.cpu_amp`)."""
+    CUDA: bf16 (no gradient scaler needed), fp16 where bf16 is missing. CPU runs stay in float32 (what
+    every CPU runs) unless `cpu` asks for bf16 and the CPU has it in hardware (`trainer.cpu_amp`)."""
     if enabled and device.type == "cuda":
         return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
     if enabled and cpu and device.type == "cpu" and cpu_bf16_native():
