@@ -223,7 +223,7 @@ def test_validation_loss_is_the_whole_set_value_for_any_batching(name):
     loss_fn = make_loss({"name": name, **({"floor": 0.01} if name == "tv_mse" else {})})
     whole = float(loss_fn(y + err, y))  # the three windows in one batch
     for sizes in ([3], [1, 2], [2, 1], [1, 1, 1]):
-        got = mean_loss(_Offset(), loss_fn, _batches(err, y, sizes), torch.device("cpu"), amp=False)
+        got = mean_loss(_Offset(), loss_fn, _batches(err, y, sizes), torch.device("cpu"))
         assert got == pytest.approx(whole, rel=1e-6), sizes
     if name == "tv_mse":
         # sum w*se / sum w by hand: weights max(TV, 0.01) = 0.01, 0.3, 1; se = 1, 0.01, 0.0625

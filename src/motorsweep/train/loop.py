@@ -139,8 +139,8 @@ def make_schedule(opt: torch.optim.Optimizer, cfg: TrainerConfig):
 
 
 @torch.no_grad()
-def mean_loss(model, loss_fn, loader, device, amp: bool, cpu_amp: bool = False) -> float:
-    """The loss of the whole set of (x, y) batches in `loader` (autocast as `autocast_dtype` resolves).
+def mean_loss(model, loss_fn, loader, device, dtype: torch.dtype | None = None) -> float:
+    """The loss of the whole set of (x, y) batches in `loader`, under autocast to `dtype` (None: none).
 
     A loss from `make_loss` adds its numerator and denominator over the batches and divides once (for
     tv_mse: sum w*se / sum w), so the value does not depend on how the set is cut into batches. Any other
@@ -148,7 +148,6 @@ def mean_loss(model, loss_fn, loader, device, amp: bool, cpu_amp: bool = False) 
     model.eval()
     sums = loss_sums(loss_fn)
     num, den = 0.0, 0.0
-    dtype = autocast_dtype(device, amp, cpu_amp)
     for x, y in loader:
         x, y = x.to(device, non_blocking=True), y.to(device, non_blocking=True)
         with _autocast(device, dtype):
@@ -227,8 +226,7 @@ def fit(
                 bar.update(1, extra=f"loss {total / seen:.4g}")
         train_time = time.perf_counter() - t0
         val_loss = mean_loss(
-            model, loss_fn, batches(val_ds, val_idx, max(cfg.batch_size, 1024)), device, cfg.amp,
-            cfg.cpu_amp,
+            model, loss_fn, batches(val_ds, val_idx, max(cfg.batch_size, 1024)), device, dtype
         )
         if not math.isfinite(val_loss):
             raise NonFiniteLoss(f"validation loss is {val_loss} at epoch {epoch}")
