@@ -29,13 +29,12 @@ import os
 from collections import defaultdict
 
 import torch
-from bench_models import flops_of, interleaved, training_step
+from bench_models import SGEMM_N, flops_of, interleaved, training_step
 from torch.profiler import ProfilerActivity, profile
 
 from motorsweep.models import MODELS, build_model
 from motorsweep.train.loop import reuse_freed_memory
 
-SGEMM_N = 2048
 COPY_FLOATS = 16 * 2**20  # 64 MB
 MATMULS = {"mm", "addmm", "bmm", "baddbmm", "addbmm"}
 TARGETS = {"ffnn": 60.0, "cnn": 60.0, "encdec": 75.0}  # % of SGEMM, by the key's family
