@@ -3,6 +3,7 @@
     python bench/bench_overhead.py                  8 jobs: every benchmark network, short and long windows
     python bench/bench_overhead.py --sweep          every (model, window) of the benchmarks sweep, one target
     python bench/bench_overhead.py --jobs cnn_deep:200,ffnn_shallow:5 [--reference-eval]
+    python bench/bench_overhead.py trainer=study     the same jobs at another budget (any Hydra overrides)
 
 Runs jobs of the `benchmarks` sweep at CPU scale (dataset cpu, trainer cpu, one thread, tv_mse) one after
 another in this process, as a sweep's worker does, into a temporary store, and splits each job's wall
@@ -25,9 +26,10 @@ adds. The first job of a process also pays one-time costs (the store's schema, t
 in the first optimiser, ...), so the list starts with a short warm-up job, counted as start-up.
 Each job's `cost/first_batch_s` is read back from its run (it counts from the job's own start).
 
-Per family, the floor the scoring protocol implies: FLOPs of training (128 steps, forward + backward),
-validation (2048 windows per epoch) and evaluation (every scored step of one val and one test experiment,
-as the evaluation runs them), matmuls and convolutions by FlopCounterMode, the recurrences by hand.
+Per family, the floor the scoring protocol implies: FLOPs of training (every epoch the trainer allows,
+forward + backward), validation (val_windows per epoch) and evaluation (every scored step of one val
+and one test experiment, as the evaluation runs them), matmuls and convolutions by FlopCounterMode,
+the recurrences by hand.
 `--reference-eval` scores window by window with the whole model (predict_experiment(fast=False)).
 The cpu dataset is generated first under a temporary MOTORSWEEP_HOME (not counted).
 """
@@ -133,6 +135,7 @@ def main() -> None:
     ap.add_argument("--jobs", default=DEFAULT_JOBS, help="model:window,... (default: %(default)s)")
     ap.add_argument("--sweep", action="store_true", help="every (model, window) of the benchmarks sweep")
     ap.add_argument("--reference-eval", action="store_true", help="score window by window (fast=False)")
+    ap.add_argument("overrides", nargs="*", help="Hydra overrides for every job, e.g. trainer=study")
     args = ap.parse_args()
     started = process_start()
 
@@ -221,7 +224,7 @@ def main() -> None:
         def compose_job(spec: str, target: str = "i_d"):
             key, window = spec.split(":")
             overrides = ["sweep=benchmarks", f"model={key}", f"window={window}", f"target={target}",
-                         f"mlflow.tracking_uri={uri}"]
+                         f"mlflow.tracking_uri={uri}", *args.overrides]
             with initialize_config_dir(config_dir=str(paths.CONF_DIR), version_base="1.3"):
                 return config.resolved(compose("config", overrides=overrides))
 
@@ -241,7 +244,9 @@ def main() -> None:
 
     print(f"(cpu dataset generated in {generated:.1f} s, not counted; eval "
           f"{'window by window (reference)' if args.reference_eval else 'fast paths'})")
-    print(f"{len(rows)} CPU-scale jobs of the benchmarks sweep in one process, torch threads "
+    scale = f"jobs of the benchmarks sweep with {' '.join(args.overrides)}" if args.overrides else (
+        "CPU-scale jobs of the benchmarks sweep")
+    print(f"{len(rows)} {scale} in one process, torch threads "
           f"{torch.get_num_threads()}, load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} "
           "(1/5/15 min):")
     print(f"  {'job':<17} {'wall s':>7} {'train':>6} {'valid':>6} {'eval':>6} {'rest':>6} {'dead':>6}"
