@@ -142,7 +142,8 @@ def fill(uri: str, n: int, tmp: Path) -> float:
             tags[record.INIT_FROM_TAG] = c["init_from"]
         if c.get("failure"):
             tags[record.FAILURE_TAG] = c["failure"]
-        run = client.create_run(exp, run_name=f"{c['model']}-w{c['window']}-{t}-s{c['seed']}", tags=tags)
+        name = f"{c['model']}-w{c['window']}-{t}-{c.get('loss', 'tv_mse')}-s{c['seed']}"
+        run = client.create_run(exp, run_name=name, tags=tags)
         rid = run.info.run_id
         now = int(time.time() * 1000)
         metrics = [

@@ -52,7 +52,7 @@ def fixed_cost(home: Path, uri: str, reps: int) -> None:
             [sys.executable, "-m", "motorsweep", *args], cwd=REPO, env=env, check=True, capture_output=True
         )
         total = time.perf_counter() - t0
-        m = metrics_of(uri, f"ffnn_shallow-w20-i_d-s{rep}")
+        m = metrics_of(uri, f"ffnn_shallow-w20-i_d-tv_mse-s{rep}")
         what = "fresh store" if rep == 0 else "existing store"
         print(
             f"runner: process start to first batch {m['cost/process_first_batch_s']:.2f} s ({what}), "

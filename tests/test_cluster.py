@@ -144,8 +144,8 @@ def test_a_sweep_of_four_jobs_lands_under_one_parent_and_a_rerun_submits_nothing
     parents = [r for r in everything if r.data.tags.get("motorsweep.kind") == "parent"]
     children = [r for r in everything if r.data.tags.get("motorsweep.kind") != "parent"]
     assert len(parents) == 1 and parents[0].info.status == "FINISHED"
-    assert sorted(r.info.run_name for r in children) == [f"{m}_shallow-w{w}-i_d-s0" for m in ("ffnn", "rnn")
-                                                         for w in (20, 30)]
+    assert sorted(r.info.run_name for r in children) == [
+        f"{m}_shallow-w{w}-i_d-tv_mse-s0" for m in ("ffnn", "rnn") for w in (20, 30)]
     assert {r.info.status for r in children} == {"FINISHED"}
     assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parents[0].info.run_id}
     # no sweep file: the parent (and its jobs' sweep tag) is named after the command line's overrides
@@ -212,7 +212,7 @@ def test_a_job_cancelled_mid_training_ends_killed_and_the_rerun_trains_only_it(c
     proc = subprocess.Popen(args, cwd=REPO, env=cluster["env"], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     try:
-        victim = _running_with_an_epoch(cluster, "lstm_shallow-w20-i_d-s0")
+        victim = _running_with_an_epoch(cluster, "lstm_shallow-w20-i_d-tv_mse-s0")
         subprocess.run(["scancel", _slurm_job_of(cluster, victim.data.tags["motorsweep.pid"])],
                        env=cluster["env"], check=True, timeout=30)
         output, _ = proc.communicate(timeout=300)
@@ -236,8 +236,8 @@ def test_a_job_cancelled_mid_training_ends_killed_and_the_rerun_trains_only_it(c
     again = sweep(cluster, sweep_dir, *grid)
     text = again.stderr + again.stdout
     assert "submitting 1 of 2 jobs" in text and "submitted 1 job(s)" in text
-    assert "not submitted: ffnn_shallow-w20-i_d-s0: finished run" in text
-    lstm = runs(cluster, "lstm_shallow-w20-i_d-s0")
+    assert "not submitted: ffnn_shallow-w20-i_d-tv_mse-s0: finished run" in text
+    lstm = runs(cluster, "lstm_shallow-w20-i_d-tv_mse-s0")
     assert sorted(r.info.status for r in lstm) == ["FINISHED", "KILLED"]
     assert len({r.data.tags["motorsweep.config_hash"] for r in lstm}) == 1
     finished = next(r for r in lstm if r.info.status == "FINISHED")
@@ -247,7 +247,7 @@ def test_a_job_cancelled_mid_training_ends_killed_and_the_rerun_trains_only_it(c
 
 def _long_ffnn(cluster) -> list:
     """The cancel test's FFNN runs (the first test's one has the same name and 2 epochs)."""
-    found = runs(cluster, "ffnn_shallow-w20-i_d-s0")
+    found = runs(cluster, "ffnn_shallow-w20-i_d-tv_mse-s0")
     return [r for r in found if r.data.params.get("trainer.epochs") == "60"]
 
 

@@ -39,17 +39,18 @@ def test_a_sweep_submits_only_the_jobs_without_a_finished_run(home, store, tmp_p
                    "skip_unsupported_window=true", f"mlflow.tracking_uri={store}",
                    f"hydra.sweep.dir={sweep_dir}", *FAST], home)
     text = out.stdout + out.stderr
-    assert f"#0 not submitted: ffnn_shallow-w20-i_d-s0: finished run {done['run_id']}" in text
+    assert f"#0 not submitted: ffnn_shallow-w20-i_d-tv_mse-s0: finished run {done['run_id']}" in text
     # the CNNs need windows of 52 and more: not applicable, so not submitted either
-    assert "#2 not submitted: cnn_shallow-w20-i_d-s0: not applicable (cnn_shallow needs window >= " in text
+    assert ("#2 not submitted: cnn_shallow-w20-i_d-tv_mse-s0: not applicable (cnn_shallow needs window >= "
+            in text)
     assert "submitting 1 of 4 jobs" in text and "submitted 1 job(s)" in text
     # one job folder (`%j` is where submitit stages a submission before the job has an id)
     assert len([p for p in (sweep_dir / ".submitit").iterdir() if p.is_dir() and p.name != "%j"]) == 1
     # job 1 kept its number (and its folder) in the sweep
     assert (sweep_dir / "1").is_dir() and not (sweep_dir / "0").exists()
-    [run] = _runs(store, "ffnn_shallow-w30-i_d-s0")
+    [run] = _runs(store, "ffnn_shallow-w30-i_d-tv_mse-s0")
     assert run.info.status == "FINISHED"
-    assert [r.info.run_id for r in _runs(store, "ffnn_shallow-w20-i_d-s0")] == [done["run_id"]]
+    assert [r.info.run_id for r in _runs(store, "ffnn_shallow-w20-i_d-tv_mse-s0")] == [done["run_id"]]
 
 
 def test_sigterm_ends_a_training_run_killed_with_the_reason(home, store):
@@ -66,7 +67,7 @@ def test_sigterm_ends_a_training_run_killed_with_the_reason(home, store):
     try:
         client, deadline, run = MlflowClient(store), time.time() + 240, None
         while run is None and time.time() < deadline and proc.poll() is None:
-            found = [r for r in _runs(store, "lstm_shallow-w20-i_d-s0") if r.info.status == "RUNNING"]
+            found = [r for r in _runs(store, "lstm_shallow-w20-i_d-tv_mse-s0") if r.info.status == "RUNNING"]
             if found and client.get_metric_history(found[0].info.run_id, "val/loss"):
                 run = found[0]
             time.sleep(0.3)

@@ -186,7 +186,7 @@ def test_killed_sweep_restarts_and_finishes_each_config_once(home, store, tmp_pa
         proc.wait()
     run_cli(args, home)
     by_name = statuses(child_runs(store))
-    assert set(by_name) == {"ffnn_shallow-w20-i_d-s0", "ffnn_shallow-w30-i_d-s0", "ffnn_shallow-w40-i_d-s0"}
+    assert set(by_name) == {f"ffnn_shallow-w{w}-i_d-tv_mse-s0" for w in (20, 30, 40)}
     for name, st in by_name.items():
         assert st.count("FINISHED") == 1, (name, st)
         assert set(st) <= {"FINISHED", "FAILED"}
@@ -460,3 +460,13 @@ def test_first_batch_cost_counts_from_the_jobs_own_start(home, store):
     assert 0 < m["cost/first_batch_s"] < second_wall
     assert m["cost/process_first_batch_s"] - m["cost/first_batch_s"] >= first_wall
     assert plt.get_fignums() == open_before  # each job releases its figure once logged: none pile up
+
+
+def test_run_names_tell_a_loss_sweep_apart():
+    from types import SimpleNamespace
+
+    from motorsweep.train.job import run_name
+
+    names = {run_name(SimpleNamespace(model={"name": "encdec_skip"}, window=100, target="i_d",
+                                      loss={"name": loss}, seed=0)) for loss in ("mse", "tv_mse")}
+    assert names == {"encdec_skip-w100-i_d-mse-s0", "encdec_skip-w100-i_d-tv_mse-s0"}

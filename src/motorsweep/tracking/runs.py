@@ -172,7 +172,7 @@ def load_model(run_id: str, name: str = "model", map_location: Any = None):
 
 
 class RunLogger:
-    """Context manager for one job's run: `with RunLogger(exp_id, "lstm-w100-i_d-s0", tags) as run: ...`.
+    """Context manager for one job's run: `with RunLogger(exp_id, "lstm-w100-i_d-mse-s0", tags) as run:`.
 
     Entering creates the run (a child of `parent_run_id` when given) with `default_tags()` added; leaving
     ends it FINISHED, or FAILED with tag `motorsweep.failure` = the exception's one-line summary when an

@@ -40,7 +40,8 @@ def seed_everything(seed: int) -> None:
 
 
 def run_name(cfg: RunConfig) -> str:
-    return f"{cfg.model['name']}-w{cfg.window}-{cfg.target}-s{cfg.seed}"
+    """model-wW-target-loss-sSEED: the loss too, so a loss sweep's runs are told apart in the MLflow UI."""
+    return f"{cfg.model['name']}-w{cfg.window}-{cfg.target}-{cfg.loss['name']}-s{cfg.seed}"
 
 
 def check(cfg: RunConfig) -> None:
@@ -86,8 +87,8 @@ def resolve_init_from(cfg: RunConfig) -> str | None:
     ]
     if not runs:
         raise ValueError(
-            f"init_from={ref}: no finished training run of {run_name(cfg)} with loss "
-            f"{cfg.loss['name']} on dataset {source!r}; train it first (e.g. sweep=loss)"
+            f"init_from={ref}: no finished training run of {run_name(cfg)} on dataset {source!r}; "
+            "train it first (e.g. sweep=loss)"
         )
     return runs[0]["run_id"]  # newest first
 
