@@ -46,13 +46,15 @@ def test_plot_writes_figure_1_under_the_root(data_cli, data_home):
 def test_bad_input_is_one_line_saying_what_to_do(data_cli, data_home, tmp_path):
     cases = [
         (["generate", "dataset=nope"], "unknown dataset 'nope'; available: cpu, sim, tiny", 2),
-        (["generate", "dataset=tiny", "dataset.duration_s=-1"], "dataset.duration_s=-1.0: must be", 1),
-        (["generate", "dataset=tiny", "+dataset.sim.motor.J=-2"], "motor.J=-2", 1),
-        (["info", f"path={tmp_path / 'missing'}"], "no dataset at", 1),
+        (["generate", "dataset=tiny", "dataset.duration_s=-1"], "dataset.duration_s=-1.0: must be", 2),
+        (["generate", "dataset=tiny", "+dataset.sim.motor.J=-2"], "motor.J=-2", 2),
+        (["info", f"path={tmp_path / 'missing'}"], "no dataset at", 2),
         (["frobnicate"], "unknown command 'frobnicate'", 2),
         (["plot", "dataset=tiny", "second=40"], "unknown key second: did you mean seconds?", 2),
         (["info", "dataset=tiny", "dataset.n_experiment=3"], "did you mean dataset.n_experiments?", 2),
         (["generate", "dataset=tiny", "dataset.sim.motor.J=0.09"], "simulator keys need a '+'", 2),
+        (["generate", "dataset=tiny", "+dataset.sim.motor.JJ=0.09"], "did you mean motor.J?", 2),
+        (["plot", "dataset=tiny", "seconds=-5"], "seconds=-5", 2),
     ]
     for args, text, code in cases:
         proc = data_cli(args, data_home)

@@ -4,6 +4,7 @@
   plot       draw the paper's Figure 1 (first 40 s of an experiment, normalised); print the PNG path
   info       experiments and hours per split, per-channel min/max/mean with units
 
+Bad input (a value, a key, a path, a damaged file) is one line on stderr and exit code 2.
 Overrides: dataset.n_experiments=4; the paper's 70/30 split: dataset.split.val=0.3 dataset.split.test=0;
 +dataset.sim.motor.J=0.09 (simulator keys need the +: the sim: node is empty by default);
 experiment=exp0003, seconds=20 (plot); force=true (remake); verify=true (re-read every file's sha256;
@@ -46,7 +47,7 @@ def run(command: str, cfg: DictConfig) -> None:
         print(plot_experiment(ds, cfg.experiment, cfg.seconds))
 
 
-def _fail(msg: str, code: int = 1):
+def _fail(msg: str, code: int = 2):
     print(f"error: {msg}", file=sys.stderr)
     sys.exit(code)
 
@@ -112,8 +113,8 @@ def main() -> None:
     def _hydra_entry(cfg: DictConfig) -> None:
         try:
             run(command, cfg)
-        except (DatasetError, ValueError) as e:
-            _fail(str(e))
+        except (DatasetError, ValueError) as e:  # bad input (a value, a path, a damaged file): code 2
+            _fail(str(e), 2)
 
     _hydra_entry()
 

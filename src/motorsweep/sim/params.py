@@ -11,12 +11,13 @@ means pole pairs x mechanical. Frequencies given in Hz say so in their name.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 
@@ -243,6 +244,16 @@ def validate(cfg: SimConfig) -> None:
         _fail("logging.rate_hz", lg.rate_hz, f"controller.control_hz={c.control_hz} must be a multiple of it")
 
 
+def _spelling(base, key: str) -> str:
+    """'; did you mean motor.J?' for a misspelt key of the config (empty when nothing is close)."""
+    parent, _, leaf = key.rpartition(".")
+    node = OmegaConf.select(base, parent) if parent else base
+    if not isinstance(node, DictConfig) or leaf in node:
+        return ""
+    close = difflib.get_close_matches(leaf, [str(k) for k in node.keys()], n=1)
+    return f"; did you mean {parent + '.' if parent else ''}{close[0]}?" if close else ""
+
+
 def sim_config(overrides: Mapping | None = None) -> SimConfig:
     """Reference §2 defaults + `overrides` (a nested mapping, e.g. {"motor": {"J": 0.09}}) merged on top.
 
@@ -255,7 +266,8 @@ def sim_config(overrides: Mapping | None = None) -> SimConfig:
     except OmegaConfBaseException as e:
         key = getattr(e, "full_key", None) or "<top level>"
         first_line = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise ValueError(f"sim config: bad key or value at {key!r}: {first_line}") from e
+        hint = _spelling(base, key)
+        raise ValueError(f"sim config: bad key or value at {key!r}: {first_line}{hint}") from e
     assert isinstance(cfg, SimConfig)
     validate(cfg)
     return cfg
