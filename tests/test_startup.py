@@ -37,6 +37,7 @@ CASES = [
     (["dataset=recordings"], ["no recordings folder", "dataset.path='recordings'"]),
     (["trainer.epoch=3"], ["unknown key trainer.epoch", "did you mean trainer.epochs", "+trainer.epoch"]),
     (["+trainer.epoch=3"], ["unknown key trainer.epoch", "did you mean trainer.epochs"]),
+    (["modle=cnn_deep"], ["unknown key modle", "did you mean model?"]),  # the group with that option
     (["+verify=true"], ["unknown key verify", "top-level keys are"]),
     (["model=rnn_shallow", "+model.hiden_size=3"], ["unknown key model.hiden_size", "model.hidden_size?"]),
     (["loss.flor=0.1"], ["unknown key loss.flor", "did you mean loss.floor"]),

@@ -134,7 +134,12 @@ def _fields(schema) -> list[str]:
 def unknown_key_message(key: str, value: Any, known: list[str]) -> str:
     """One line for a key the schema does not have: the close spellings and why `+key` does not help."""
     parent, _, leaf = key.rpartition(".")
-    close = difflib.get_close_matches(leaf, known, n=1)
+    close = difflib.get_close_matches(leaf, known, n=3)
+    if not parent and isinstance(value, str):
+        # `modle=cnn_deep`: the config group that has the value as an option comes first (not `mode`)
+        from motorsweep.paths import CONF_DIR
+
+        close.sort(key=lambda k: not (CONF_DIR / k / f"{value}.yaml").is_file())
     hint = f"did you mean {parent + '.' if parent else ''}{close[0]}? " if close else ""
     where = f"{parent}'s" if parent else "the top-level"
     return (
