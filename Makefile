@@ -3,8 +3,11 @@ SHELL := /bin/bash
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
-# torch first, pinned to the CPU build on this machine's disk; an unpinned torch pulls a multi-GB CUDA build.
+# torch first, the CPU build: on Linux, PyPI's torch is the multi-GB CUDA build, so pip also looks in
+# PyTorch's CPU index, whose 2.13.0+cpu wins over PyPI's 2.13.0 (as a local wheel of it does). Where that
+# index cannot be reached, pip warns and retries for about 10 s, then goes on. TORCH_INDEX= skips it.
 TORCH_SPEC ?= torch==2.13.0
+TORCH_INDEX ?= https://download.pytorch.org/whl/cpu
 PORT ?= 5000
 EXTRAS ?= dev,launchers,parquet
 S ?= benchmarks
@@ -26,7 +29,7 @@ $(VENV)/.installed: pyproject.toml
 	stage() { echo "== install [$$(( $$(date +%s) - t0 )) s] $$1"; }; \
 	stage "1/4 virtual environment $(VENV) ($(PYTHON))"; $(PYTHON) -m venv $(VENV); \
 	stage "2/4 pip itself"; $(PY) -m pip install --progress-bar on --upgrade pip; \
-	stage "3/4 $(TORCH_SPEC) (the largest download)"; $(PY) -m pip install --progress-bar on $(TORCH_SPEC); \
+	stage "3/4 $(TORCH_SPEC) (the largest download)"; $(PY) -m pip install --progress-bar on $(TORCH_SPEC) $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX)); \
 	stage "4/4 motorsweep and its extras [$(EXTRAS)]"; $(PY) -m pip install --progress-bar on -e ".[$(EXTRAS)]"; \
 	touch $@; stage "done"
 	@echo "To use motorsweep's commands in this shell:  . $(VENV)/bin/activate   (README commands use python -m ...)"
@@ -41,13 +44,19 @@ demo: install ## the main job at the small scale: tiny dataset, a sweep of all 1
 	$(PY) -m motorsweep sweep=demo $(ARGS)
 	$(PY) -m motorsweep.report --sweep demo
 
-test: install ## the default test suite (under 10 minutes on 2 cores)
+# The tests also run the diagonal RNN's CUDA kernels through Triton's interpreter on CPU: Triton (about
+# 1 GB) is installed for them only, not for the demo.
+$(VENV)/.installed-tests: $(VENV)/.installed
+	$(PY) -m pip install --progress-bar on -e ".[$(EXTRAS),triton]"
+	touch $@
+
+test: $(VENV)/.installed-tests ## the default test suite (under 10 minutes on 2 cores)
 	$(PY) -m pytest -q $(ARGS)
 
-test-slow: install ## the long tests only (marked slow)
+test-slow: $(VENV)/.installed-tests ## the long tests only (marked slow)
 	$(PY) -m pytest -q -m slow $(ARGS)
 
-test-all: install ## every test, slow ones included (not the cluster ones: make test-cluster)
+test-all: $(VENV)/.installed-tests ## every test, slow ones included (not the cluster ones: make test-cluster)
 	$(PY) -m pytest -q -m "not cluster" $(ARGS)
 
 $(VENV)/.installed-cluster: $(VENV)/.installed
@@ -115,7 +124,7 @@ study: install ## the claims sweep (3 seeds, 640 annealed steps a run), then rep
 	echo "study ($(if $(filter paper,$(SCALE)),paper,study) scale): $$(( $$(date +%s) - start )) s; rerun the same command to finish what failed or was cut short"; \
 	exit $$status
 
-lint: install ## ruff over src and tests
+lint: install ## ruff over src, tests and bench
 	$(VENV)/bin/ruff check src tests bench
 
 clean: ## remove generated outputs under the repo (data, store, reports, run folders) and caches
