@@ -191,3 +191,12 @@ def test_table4_sides_must_be_scored_alike(store):
     assert [row[1] for row in t4.rows] == [1, 1, 1] and [row[5] for row in t4.rows] == [1, 1, 1]
     notes = " ".join(t4.notes)
     assert "eval.max_experiments=1 where this table has eval.max_experiments=None" in notes
+
+
+def test_table3_marks_rows_from_multi_output_runs(store):
+    tags = settings()
+    for loss in ("mse", "tv_mse"):  # one multi-output run per loss, no single-output ones
+        store.run(DIAG, 100, "all", 0, loss=loss, sweep="loss", tags=tags)
+    t3 = table3(load_runs(store.uri).records)
+    assert [row[0] for row in t3.rows] == ["i_d (A) †", "i_q (A) †", "torque (N·m) †"]
+    assert "† from multi-output runs (target=all)" in " ".join(t3.notes)

@@ -645,6 +645,8 @@ def _per_target(t: Table, groups: dict[str, list[RunRecord]], hint: str) -> dict
             multi |= any(r.target == "all" for r in runs)
             cells.append(len(runs) if runs else None)
             cells += [Stat.of(r.metrics[record.score_name("test", target, m)] for r in runs) for m in METRICS]
+        if multi:  # marked as Table 2 marks such a row
+            cells[0] = f"{cells[0]} {MULTI_MARK}"
         row = t.add_row(cells, ids)
         if multi:
             t.note(
