@@ -6,6 +6,7 @@ PY := $(VENV)/bin/python
 # torch first, the CPU build: on Linux, PyPI's torch is the multi-GB CUDA build, so pip also looks in
 # PyTorch's CPU index, whose 2.13.0+cpu wins over PyPI's 2.13.0 (as a local wheel of it does). Where that
 # index cannot be reached, pip warns and retries for about 10 s, then goes on. TORCH_INDEX= skips it.
+# torch's own dependencies then come from the usual index (a second install: torch itself is satisfied).
 TORCH_SPEC ?= torch==2.13.0
 TORCH_INDEX ?= https://download.pytorch.org/whl/cpu
 PORT ?= 5000
@@ -29,7 +30,8 @@ $(VENV)/.installed: pyproject.toml
 	stage() { echo "== install [$$(( $$(date +%s) - t0 )) s] $$1"; }; \
 	stage "1/4 virtual environment $(VENV) ($(PYTHON))"; $(PYTHON) -m venv $(VENV); \
 	stage "2/4 pip itself"; $(PY) -m pip install --progress-bar on --upgrade pip; \
-	stage "3/4 $(TORCH_SPEC) (the largest download)"; $(PY) -m pip install --progress-bar on $(TORCH_SPEC) $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX)); \
+	stage "3/4 $(TORCH_SPEC) (the largest download)"; $(PY) -m pip install --progress-bar on --no-deps $(TORCH_SPEC) $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX)); \
+	$(PY) -m pip install --progress-bar on $(TORCH_SPEC); \
 	stage "4/4 motorsweep and its extras [$(EXTRAS)]"; $(PY) -m pip install --progress-bar on -e ".[$(EXTRAS)]"; \
 	touch $@; stage "done"
 	@echo "To use motorsweep's commands in this shell:  . $(VENV)/bin/activate   (README commands use python -m ...)"
