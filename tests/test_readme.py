@@ -29,7 +29,7 @@ def section_commands(readme: str, title: str) -> list[str]:
 
 def test_the_install_section_activates_the_environment_and_make_says_so():
     readme = (REPO / "README.md").read_text()
-    install = section_commands(readme, "Install, then two commands")
+    install = section_commands(readme, "Install and run the demo")
     assert install[:2] == ["make install", ". .venv/bin/activate"]
     dry = subprocess.run(["make", "-n", "install", "VENV=/nonexistent/venv"], cwd=REPO, capture_output=True,
                          text=True, check=True).stdout
