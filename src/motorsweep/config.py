@@ -54,7 +54,7 @@ class TrainerConfig:
     amp: bool = True  # mixed precision (bf16 autocast) when on CUDA
     # bf16 autocast on CPU too, where the CPU has bf16 in hardware (AVX512-BF16 or AMX; elsewhere float32
     # stays): steps 1.5-3.5x faster there for the FFNNs, CNNs and encoder-decoders, slower for the ReLU
-    # RNNs (README, Benchmarks). Off by default: float32 runs on every CPU, bf16 is another computation.
+    # RNNs (docs/benchmarks.md). Off by default: float32 runs on every CPU, bf16 is another computation.
     # The run's precision (a tag, and part of its hash) says what ran.
     cpu_amp: bool = False
     num_workers: int = 0  # DataLoader workers; 0 avoids joblib/loky crashes with forked workers
