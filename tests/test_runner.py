@@ -388,8 +388,8 @@ def test_scoring_a_run_as_another_target_model_or_window_stops_before_a_run_open
     before = len(client.search_runs([client.get_experiment_by_name("motorsweep").experiment_id]))
     for wrong, fix in (("target=i_d", "set target=i_q"), ("window=25", "set window=20")):
         cfg = compose_run([*base, "target=i_q", "mode=evaluate", f"init_from={source}", wrong])
-        with pytest.raises(ConfigError, match=f"init_from={source} is a ffnn_shallow at window 20 for target "
-                                              f"i_q; this run asks for {wrong}: {fix}"):
+        want = f"init_from={source} is a run of ffnn_shallow at window 20 for target i_q; this run asks for "
+        with pytest.raises(ConfigError, match=f"{want}{wrong}: {fix}"):
             run_job(cfg)
     # fine-tuning may move to another target, but not to another number of outputs
     with pytest.raises(ConfigError, match="this run asks for target=all: set target=i_q"):

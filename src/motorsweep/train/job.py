@@ -111,7 +111,7 @@ def check_source_run(cfg: RunConfig, run_id: str) -> None:
     wrong = [k for k in keys if source[k] is not None and source[k] != wanted[k]]
     if wrong:
         raise ConfigError(
-            f"init_from={run_id} is a {source['model']} at window {source['window']} for target "
+            f"init_from={run_id} is a run of {source['model']} at window {source['window']} for target "
             f"{source['target']}; this run asks for {', '.join(f'{k}={wanted[k]}' for k in wrong)}: set "
             + " ".join(f"{k}={source[k]}" for k in wrong)
         )
@@ -218,7 +218,7 @@ def setup(job: Job):
     model, normaliser, spec = load_run_model(job.init_run, job.device)
     if spec["window"] != cfg.window or spec["model"]["name"] != cfg.model["name"]:
         raise ValueError(
-            f"init_from={job.init_run} is a {spec['model']['name']} at window "
+            f"init_from={job.init_run} is a run of {spec['model']['name']} at window "
             f"{spec['window']}; this run asks for {cfg.model['name']} at {cfg.window}"
         )
     weights = job.precision if cfg.mode == "train" else spec.get("precision", "unrecorded")
