@@ -30,14 +30,13 @@ $(VENV)/.installed: pyproject.toml
 	stage() { echo "== install [$$(( $$(date +%s) - t0 )) s] $$1"; }; \
 	stage "1/4 virtual environment $(VENV) ($(PYTHON))"; $(PYTHON) -m venv $(VENV); \
 	stage "2/4 pip itself"; $(PY) -m pip install --progress-bar on --upgrade pip; \
-	stage "3/4 $(TORCH_SPEC) (the largest download)"; $(PY) -m pip install --progress-bar on --no-deps $(TORCH_SPEC) $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX)); \
+	stage "3/4 $(TORCH_SPEC) (the largest download)$(if $(TORCH_INDEX), from $(TORCH_INDEX) or PyPI; where that index cannot be reached pip retries for ~10 s and goes on; TORCH_INDEX= skips it)"; $(PY) -m pip install --progress-bar on --no-deps $(TORCH_SPEC) $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX)); \
 	$(PY) -m pip install --progress-bar on $(TORCH_SPEC); \
 	stage "4/4 motorsweep and its extras [$(EXTRAS)]"; $(PY) -m pip install --progress-bar on -e ".[$(EXTRAS)]"; \
 	touch $@; stage "done"
-	@echo "To use motorsweep's commands in this shell:  . $(VENV)/bin/activate   (README commands use python -m ...)"
 
 install: $(VENV)/.installed ## create .venv and install torch (CPU) + motorsweep with its extras
-	@test -n "$$VIRTUAL_ENV" || echo "(make runs .venv's python; for the README's python -m commands:  . $(VENV)/bin/activate)"
+	@test -n "$$VIRTUAL_ENV" || echo "To use motorsweep's commands in this shell:  . $(VENV)/bin/activate   (make targets run .venv's python without it)"
 
 demo: install ## the main job at the small scale: tiny dataset, a sweep of all 14 variants, tables and figures
 	$(PY) -m motorsweep.data generate dataset=tiny

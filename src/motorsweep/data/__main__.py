@@ -49,6 +49,7 @@ def run(command: str, cfg: DictConfig) -> None:
 
 def _fail(msg: str, code: int = 2):
     print(f"error: {msg}", file=sys.stderr)
+    print("(python -m motorsweep.data --help lists the commands and overrides)", file=sys.stderr)
     sys.exit(code)
 
 
