@@ -25,6 +25,7 @@ from typing import Any, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
+from motorsweep import paths
 from motorsweep.signals import TARGETS
 
 
@@ -137,9 +138,7 @@ def unknown_key_message(key: str, value: Any, known: list[str]) -> str:
     close = difflib.get_close_matches(leaf, known, n=3)
     if not parent and isinstance(value, str):
         # `modle=cnn_deep`: the config group that has the value as an option comes first (not `mode`)
-        from motorsweep.paths import CONF_DIR
-
-        close.sort(key=lambda k: not (CONF_DIR / k / f"{value}.yaml").is_file())
+        close.sort(key=lambda k: not (paths.CONF_DIR / k / f"{value}.yaml").is_file())
     hint = f"did you mean {parent + '.' if parent else ''}{close[0]}? " if close else ""
     where = f"{parent}'s" if parent else "the top-level"
     return (
@@ -212,8 +211,6 @@ def check_store(uri: str | None, timeout_s: float = 2.0) -> None:
     import sqlite3
     import urllib.error
     import urllib.request
-
-    from motorsweep import paths
 
     uri = str(uri) if uri else paths.default_tracking_uri()
     if uri.startswith("sqlite:///"):

@@ -47,10 +47,11 @@ def run(command: str, cfg: DictConfig) -> None:
         print(plot_experiment(ds, cfg.experiment, cfg.seconds))
 
 
-def _fail(msg: str, code: int = 2):
+def _fail(msg: str):
+    """Bad input: one line saying what is wrong, a pointer to --help, exit code 2."""
     print(f"error: {msg}", file=sys.stderr)
     print("(python -m motorsweep.data --help lists the commands and overrides)", file=sys.stderr)
-    sys.exit(code)
+    sys.exit(2)
 
 
 def _compose_problem(overrides: list[str]) -> str | None:
@@ -102,20 +103,19 @@ def main() -> None:
             if name not in available_datasets():
                 _fail(
                     f"unknown dataset {name!r}; available: {', '.join(available_datasets())} "
-                    f"(or add {paths.CONF_DIR / 'dataset' / (name + '.yaml')})",
-                    2,
+                    f"(or add {paths.CONF_DIR / 'dataset' / (name + '.yaml')})"
                 )
     problem = _compose_problem(argv[1:])
     if problem:
-        _fail(problem, 2)
+        _fail(problem)
     sys.argv = [sys.argv[0], *argv[1:]]  # Hydra sees only the overrides
 
     @hydra.main(config_path=str(paths.CONF_DIR), config_name="data", version_base="1.3")
     def _hydra_entry(cfg: DictConfig) -> None:
         try:
             run(command, cfg)
-        except (DatasetError, ValueError) as e:  # bad input (a value, a path, a damaged file): code 2
-            _fail(str(e), 2)
+        except (DatasetError, ValueError) as e:  # bad input: a value, a path, a damaged file
+            _fail(str(e))
 
     _hydra_entry()
 
