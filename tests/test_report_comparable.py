@@ -15,6 +15,7 @@ import pytest
 from conftest import compose_run
 from motorsweep import config
 from motorsweep.report import load_runs, table2, table3, table4
+from motorsweep.report.tables import to_markdown
 from test_report import TARGETS, Store, known
 
 DIAG = "encdec_diag_birnn_skip"
@@ -200,3 +201,11 @@ def test_table3_marks_rows_from_multi_output_runs(store):
     t3 = table3(load_runs(store.uri).records)
     assert [row[0] for row in t3.rows] == ["i_d (A) †", "i_q (A) †", "torque (N·m) †"]
     assert "† from multi-output runs (target=all)" in " ".join(t3.notes)
+
+
+def test_a_column_with_no_result_yet_is_right_aligned_like_its_numbers(store):
+    store.run(DIAG, 100, "i_d", 0, loss="tv_mse", sweep="loss", tags=settings())  # no MSE-loss run
+    lines = to_markdown(table3(load_runs(store.uri).records)).splitlines()
+    header = next(ln for ln in lines if ln.startswith("| Quantity"))
+    rule = lines[lines.index(header) + 1].strip("|").split("|")
+    assert rule[0] == ":---" and set(rule[1:]) == {"---:"}, (header, rule)

@@ -35,11 +35,13 @@ CASES = [
     # (overrides, words the one line must hold)
     (["model=cnn_shallow", "window=20"], ["window=20", "cnn_shallow needs window >= 52"]),
     (["dataset=recordings"], ["no recordings folder", "dataset.path='recordings'"]),
-    (["trainer.epoch=3"], ["unknown key trainer.epoch", "did you mean trainer.epochs", "+trainer.epoch"]),
-    (["+trainer.epoch=3"], ["unknown key trainer.epoch", "did you mean trainer.epochs"]),
+    (["trainer.epoch=3"], ["unknown key trainer.epoch", "did you mean trainer.epochs",
+                            "Adding it as '+trainer.epoch=...' would not help"]),
+    (["+trainer.epoch=3"], ["unknown key trainer.epoch", "did you mean trainer.epochs", "Nothing reads it"]),
     (["modle=cnn_deep"], ["unknown key modle", "did you mean model?"]),  # the group with that option
     (["+verify=true"], ["unknown key verify", "top-level keys are"]),
-    (["model=rnn_shallow", "+model.hiden_size=3"], ["unknown key model.hiden_size", "model.hidden_size?"]),
+    (["model=rnn_shallow", "+model.hiden_size=3"],
+     ["unknown key model.hiden_size", "model.hidden_size?", "'+model.hiden_size' adds a key"]),
     (["loss.flor=0.1"], ["unknown key loss.flor", "did you mean loss.floor"]),
     (["trainer.batch_size=0"], ["trainer.batch_size=0", "must be an integer > 0"]),
     (["trainer.lr=-1"], ["trainer.lr=-1.0", "must be a number > 0"]),

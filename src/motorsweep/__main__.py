@@ -121,7 +121,7 @@ def _typed_values(cfg, lines: list[str], parser) -> dict[str, object]:
                 and OmegaConf.select(cfg, key, default=_ABSENT) is _ABSENT):
             node = OmegaConf.select(cfg, parent)
             known = [str(k) for k in node.keys()]
-            raise config.ConfigError(config.unknown_key_message(key, line.split("=", 1)[1], known))
+            raise config.ConfigError(config.unknown_key_message(key, line.split("=", 1)[1], known, plus=True))
         try:
             if ov.is_add() or ov.is_force_add():
                 with open_dict(cfg):
@@ -131,7 +131,9 @@ def _typed_values(cfg, lines: list[str], parser) -> dict[str, object]:
         except (ConfigAttributeError, ConfigKeyError):
             node = OmegaConf.select(cfg, parent) if parent else cfg
             known = [str(k) for k in node.keys()] if hasattr(node, "keys") else []
-            raise config.ConfigError(config.unknown_key_message(key, line.split("=", 1)[1], known)) from None
+            plus = ov.is_add() or ov.is_force_add()
+            message = config.unknown_key_message(key, line.split("=", 1)[1], known, plus)
+            raise config.ConfigError(message) from None
         except ValueError as exc:  # OmegaConf's ValidationError: a value of the wrong type
             raise config.ConfigError(f"{line}: {str(exc).splitlines()[0]}") from None
         node = OmegaConf.select(cfg, key)

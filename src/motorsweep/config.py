@@ -132,8 +132,9 @@ def _fields(schema) -> list[str]:
     return [f.name for f in dataclasses.fields(schema)]
 
 
-def unknown_key_message(key: str, value: Any, known: list[str]) -> str:
-    """One line for a key the schema does not have: the close spellings and why `+key` does not help."""
+def unknown_key_message(key: str, value: Any, known: list[str], plus: bool | None = False) -> str:
+    """One line for a key the schema does not have: the close spellings and why `+key` does not help
+    (`plus`: the command line added it with '+'; None: it may come from a config file too)."""
     parent, _, leaf = key.rpartition(".")
     close = difflib.get_close_matches(leaf, known, n=3)
     if not parent and isinstance(value, str):
@@ -143,7 +144,9 @@ def unknown_key_message(key: str, value: Any, known: list[str]) -> str:
     where = f"{parent}'s" if parent else "the top-level"
     return (
         f"unknown key {key} (value {value!r}): {hint}{where} keys are {', '.join(known)}. "
-        f"Hydra's hint '+{key}=...' would add a key nothing reads, so motorsweep rejects it too"
+        + ("Nothing reads it, so motorsweep rejects it" if plus is None else
+           f"'+{key}' adds a key that nothing reads, so motorsweep rejects it" if plus else
+           f"Adding it as '+{key}=...' would not help: nothing reads that key")
     )
 
 
@@ -153,7 +156,7 @@ def _check_keys(node: Any, schema, prefix: str) -> None:
     known = _fields(schema)
     for key, value in node.items():
         if key not in known:
-            raise ConfigError(unknown_key_message(f"{prefix}{key}", value, known))
+            raise ConfigError(unknown_key_message(f"{prefix}{key}", value, known, plus=None))
 
 
 def _positive(cfg: dict, key: str, optional: bool = False, zero_ok: bool = False, integer: bool = True):

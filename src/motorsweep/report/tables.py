@@ -163,6 +163,8 @@ def to_markdown(table: Table, heading: str = "###") -> str:
     header = table.header()
     numeric = {j for row in table.rows for j, c in enumerate(row) if isinstance(c, (int, float, Stat))}
     numeric |= {j for j, c in enumerate(table.columns) if c in ("Window", "Parameters", "Seeds")}
+    # a column with no result yet (every cell a dash) is aligned as its numbers will be
+    numeric |= {j for j in range(1, len(header)) if table.rows and all(row[j] is None for row in table.rows)}
     lines.append("| " + " | ".join(header) + " |")
     lines.append(
         "|" + "|".join(":---" if j == 0 or j not in numeric else "---:" for j in range(len(header))) + "|"
