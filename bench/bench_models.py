@@ -85,8 +85,11 @@ def flops_of(step: Callable[[], None]) -> float:
     return float(counter.get_total_flops())
 
 
-def interleaved(steps: dict[str, Callable[[], None]], reps: int, device: torch.device) -> dict[str, float]:
-    """Median seconds per call of each callable over `reps` round-robin rounds.
+def interleaved(
+    steps: dict[str, Callable[[], None]], reps: int, device: torch.device, samples: dict | None = None
+) -> dict[str, float]:
+    """Median seconds per call of each callable over `reps` round-robin rounds (every round's seconds
+    go into `samples` too, if given).
 
     In each round a row runs once untimed, then once timed: in training a step follows a step of the
     same model, whose weights and buffers are still in the caches, where right after another row's step
@@ -103,7 +106,19 @@ def interleaved(steps: dict[str, Callable[[], None]], reps: int, device: torch.d
             fn()
             sync(device)
             times[name].append(time.perf_counter() - t0)
+    if samples is not None:
+        samples.update(times)
     return {name: statistics.median(t) for name, t in times.items()}
+
+
+def sgemm_spread(seconds: list[float]) -> str:
+    """How far SGEMM's rate moved over the rounds: the machine's steadiness, which bounds how far apart
+    two rows (or two runs) may be by chance alone."""
+    spread = max(seconds) / min(seconds) - 1
+    line = f"SGEMM's time over the {len(seconds)} rounds moved by {100 * spread:.0f} %"
+    if spread > 0.1:
+        line += " (other work shared the machine: rows may be off by as much; rerun when it is quiet)"
+    return line
 
 
 def rows(batch: int, window: int, device: torch.device, step_by_step: bool, bf16: bool = False) -> dict:
@@ -148,7 +163,9 @@ def main() -> None:
     for n in threads:
         torch.set_num_threads(n)
         load_before = os.getloadavg()[0]
-        results[n] = (interleaved(steps, args.reps, device), load_before, os.getloadavg()[0])
+        samples: dict[str, list[float]] = {}
+        medians = interleaved(steps, args.reps, device, samples)
+        results[n] = (medians, load_before, os.getloadavg()[0], samples["SGEMM 2048^3"])
 
     print(
         f"training step (forward + backward + SGD), batch {args.batch}, W = {args.window}, "
@@ -162,14 +179,14 @@ def main() -> None:
     for name, fl in flops.items():
         line = f"{name:<26} {fl / 1e9:7.2f}"
         for n in threads:
-            t, _, _ = results[n]
+            t, _, _, _ = results[n]
             sgemm = flops["SGEMM 2048^3"] / t["SGEMM 2048^3"]
             rate = fl / t[name]
             wins = f"{args.batch / t[name]:8.0f}" if not name.startswith("SGEMM") else f"{'':>8}"
             line += f" | {t[name] * 1e3:8.1f} {rate / 1e9:8.1f} {100 * rate / sgemm:6.0f}% {wins}"
         print(line)
     for n in threads:
-        t, before, after = results[n]
+        t, before, after, sgemm_seconds = results[n]
         skip_rate = flops["encdec_skip"] / t["encdec_skip"]
         diag = t["encdec_diag_birnn_skip"] / (flops["encdec_diag_birnn_skip"] / skip_rate)
         sgemm = flops["SGEMM 2048^3"] / t["SGEMM 2048^3"]
@@ -185,7 +202,7 @@ def main() -> None:
             f"{n} thread(s), load average {before:.1f} -> {after:.1f}: DiagBiRNN-Skip step / (its FLOPs at "
             f"Skip's FLOP/s) = {diag:.2f} (target <= 1.1); model step / fused kernel alone: "
             f"{', '.join(ratios)} (target <= 1.2; floor: the kernel plus the per-step head's FLOPs at "
-            "SGEMM's rate)"
+            f"SGEMM's rate); {sgemm_spread(sgemm_seconds)}"
         )
         if args.bf16:
             ratio = ", ".join(f"{key} {t[key] / t[f'{key} bf16']:.2f}x" for key in MODELS)

@@ -29,7 +29,7 @@ import os
 from collections import defaultdict
 
 import torch
-from bench_models import SGEMM_N, flops_of, interleaved, training_step
+from bench_models import SGEMM_N, flops_of, interleaved, sgemm_spread, training_step
 from torch.profiler import ProfilerActivity, profile
 
 from motorsweep.models import MODELS, build_model
@@ -90,11 +90,13 @@ def main() -> None:
     for n in (int(t) for t in args.threads.split(",")):
         torch.set_num_threads(n)
         before = os.getloadavg()[0]
-        t = interleaved(steps, args.reps, device)
+        samples: dict[str, list[float]] = {}
+        t = interleaved(steps, args.reps, device, samples)
         ops = profiled({key: steps[key] for key in keys}, args.reps)
         sgemm = flops["SGEMM"] / t["SGEMM"]
         print(f"\n{n} thread(s), load average {before:.1f} -> {os.getloadavg()[0]:.1f}: SGEMM "
-              f"{sgemm / 1e9:.1f} GFLOP/s, copy {2 * 4 * COPY_FLOATS / t['copy'] / 1e9:.1f} GB/s")
+              f"{sgemm / 1e9:.1f} GFLOP/s, copy {2 * 4 * COPY_FLOATS / t['copy'] / 1e9:.1f} GB/s; "
+              f"{sgemm_spread(samples['SGEMM'])}")
         head = (f"{'model':<24} {'GFLOP':>7} {'step ms':>8} {'%SGEMM':>7} | {'profiled':>8} "
                 f"{'products':>8} {'%SGEMM':>7} | "
                 f"{'rest ms':>7} {'share':>6} {'target':>6} {'rest max':>8} | largest of the rest (ms)")
