@@ -262,7 +262,7 @@ def test_step_heads_fused_backward_matches_autograds(key, out_channels):
     x = torch.randn(5, 3, 23, dtype=torch.float64, requires_grad=True)
     seed = torch.randn(5, out_channels, 23, dtype=torch.float64)
     results = []
-    probe = torch.zeros(1, 32, dtype=torch.float64, requires_grad=True)
+    probe = torch.zeros(1, 1, 32, dtype=torch.float64, requires_grad=True)
     for fast in (True, False):
         with contextlib.nullcontext() if fast else step_head.unfused():
             assert step_head.fused(model.head, probe) == fast
@@ -271,9 +271,35 @@ def test_step_heads_fused_backward_matches_autograds(key, out_channels):
             out = model(x)
             out.backward(seed)
         results.append([out.detach(), x.grad.clone()] + [p.grad.clone() for p in model.parameters()])
-    assert torch.equal(results[0][0], results[1][0])  # the forward is the module's own
+    assert torch.equal(results[0][0], results[1][0])  # float64: the forward is nn.Linear's own GEMM
     for a, r in zip(*results, strict=True):
         torch.testing.assert_close(a, r, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("layout", ["time-major", "batch-major"])
+def test_step_heads_float32_path_matches_the_plain_modules(layout):
+    """float32 runs the first Linear as oneDNN's 1x1 convolution over the rows where they lie (the
+    RNN's time-major output, or a contiguous one): the same function to float32 round-off, forward and
+    gradients, with the output and the input gradient in the layouts the model hands on."""
+    from motorsweep.models import step_head
+
+    torch.manual_seed(0)
+    head = torch.nn.Sequential(torch.nn.Linear(32, 256), torch.nn.ReLU(inplace=True), torch.nn.Linear(256, 3))
+    base = torch.randn(23, 5, 32) if layout == "time-major" else torch.randn(5, 23, 32)
+    seed = torch.randn(5, 23, 3)
+    results = []
+    for fast in (True, False):
+        h = base.clone().requires_grad_()
+        view = h.transpose(0, 1) if layout == "time-major" else h  # (5, 23, 32) either way
+        with contextlib.nullcontext() if fast else step_head.unfused():
+            assert step_head.fused(head, view) == fast
+            head.zero_grad(set_to_none=True)
+            out = step_head.step_head(head, view)
+            out.backward(seed)
+        assert out.shape == (5, 23, 3)
+        results.append([out.detach(), h.grad.clone()] + [p.grad.clone() for p in head.parameters()])
+    for a, r in zip(*results, strict=True):
+        torch.testing.assert_close(a, r, rtol=1e-5, atol=1e-5)
 
 
 def test_step_head_keeps_the_plain_path_where_it_does_not_apply():
@@ -287,7 +313,7 @@ def test_step_head_keeps_the_plain_path_where_it_does_not_apply():
     assert step_head.fused(one, h)
     with torch.no_grad():
         assert not step_head.fused(one, h)
-    assert torch.equal(step_head.step_head(one, h), one(h))
+    torch.testing.assert_close(step_head.step_head(one, h), one(h))
 
 
 @pytest.mark.parametrize("key", MODELS)

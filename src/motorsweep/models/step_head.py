@@ -6,12 +6,18 @@ last Linear's input gradient (an outer product), the ReLU mask, that Linear's we
 first Linear's bias gradient, each a separate pass through memory. Here one numba pass does all four
 per row while the row is in cache; the first Linear's weight and input gradients stay two GEMMs,
 the weight's as (x^T d)^T, which MKL runs 1.3x faster than d^T x for this skinny shape (K = 32).
-The forward is nn.Sequential's own ops (the same bits); the backward matches autograd's to round-off
-(its sums run in another order; tested in float64). Measured in the benchmarks' training step (batch
-256, W = 100, interleaved in one process): 1.05-1.16x faster at 1 and 2 threads.
+Measured in the benchmarks' training step (batch 256, W = 100, interleaved in one process): 1.05-1.16x
+faster at 1 and 2 threads.
 
-fastmath stays off and the row partition is fixed (PARTS), so the sums come out the same on every run
-and thread count.
+The forward reads the rows where the RNN left them (its CPU output is time-major under the batch-first
+view), with no copy, and in float32 runs the first Linear as oneDNN's 1x1 convolution over them as a
+channels-last map: for K = 32 that kernel ran 1.9-2.1x faster than MKL's GEMM (4.6 against 9.6 ms at 1
+thread), the training step 1.01-1.11x. Its sums may run in another order than nn.Linear's, so the
+forward agrees with nn.Sequential's to round-off (float64 keeps nn.Linear's GEMM: the same bits); the
+backward matches autograd's to round-off (tested in float64).
+
+fastmath stays off and the row partition is fixed (PARTS), so the numba sums come out the same on every
+run and thread count.
 """
 
 from __future__ import annotations
@@ -57,26 +63,50 @@ def _backward(r, g, w2, d, dw2_part, db1_part):
         db1_part[p] = db1
 
 
+def _rows(h: torch.Tensor):
+    """h (B, L, K) as (N, K) rows in its memory order (no copy where h is batch- or time-major), the
+    (n0, n1) split of N that order has, and the map from (N, X) row results back to (B, L, X)."""
+    b, length, k = h.shape
+    if h.stride() == (k, b * k, 1) and b > 1 and length > 1:  # time-major under a batch-first view
+        rows = h.transpose(0, 1).reshape(length * b, k)
+        return rows, (length, b), lambda y: y.view(length, b, -1).transpose(0, 1)
+    h = h.contiguous()
+    return h.view(b * length, k), (b, length), lambda y: y.view(b, length, -1)
+
+
+def _first_linear(x: torch.Tensor, split: tuple[int, int], w: torch.Tensor, bias: torch.Tensor):
+    """F.linear(x, w, bias) for rows x (N, K): in float32, where oneDNN is there, as its 1x1 convolution
+    of the rows viewed as an (n0, K, 1, n1) channels-last map (the rows' memory as it is)."""
+    if x.dtype != torch.float32 or not torch.backends.mkldnn.is_available():
+        return F.linear(x, w, bias)
+    n0, n1 = split
+    y = F.conv2d(x.view(n0, n1, -1).permute(0, 2, 1).unsqueeze(2), w[:, :, None, None], bias)
+    return y.permute(0, 2, 3, 1).reshape(n0 * n1, w.shape[0])  # a view where oneDNN kept channels last
+
+
 class _StepHead(torch.autograd.Function):
     @staticmethod
     def forward(ctx, h, w1, b1, w2, b2):
-        r = F.relu(F.linear(h, w1, b1), inplace=True)  # what nn.Sequential(Linear, ReLU, Linear) runs
-        ctx.save_for_backward(h, r, w1, w2)
-        return F.linear(r, w2, b2)
+        x, split, back = _rows(h)
+        r = _first_linear(x, split, w1, b1).relu_()
+        ctx.save_for_backward(x, r, w1, w2)
+        ctx.back = back
+        return back(F.linear(r, w2, b2))
 
     @staticmethod
     @once_differentiable
     def backward(ctx, grad):
-        h, r, w1, w2 = ctx.saved_tensors
-        x, r2 = h.reshape(-1, h.shape[-1]), r.reshape(-1, r.shape[-1])
-        g = grad.reshape(-1, grad.shape[-1]).contiguous()
-        d = torch.empty_like(r2)
-        dw2 = r2.new_empty(PARTS, *w2.shape)
-        db1 = r2.new_empty(PARTS, r2.shape[1])
+        x, r, w1, w2 = ctx.saved_tensors
+        back = ctx.back
+        g = grad.new_empty(r.shape[0], grad.shape[-1])
+        back(g).copy_(grad)  # the output gradient's rows in the order of the forward's rows
+        d = torch.empty_like(r)
+        dw2 = r.new_empty(PARTS, *w2.shape)
+        db1 = r.new_empty(PARTS, r.shape[1])
         w2 = w2.detach().contiguous()
         numba_threads()
-        _backward(r2.numpy(), g.numpy(), w2.numpy(), d.numpy(), dw2.numpy(), db1.numpy())
-        dh = (d @ w1).view(h.shape) if ctx.needs_input_grad[0] else None
+        _backward(r.numpy(), g.numpy(), w2.numpy(), d.numpy(), dw2.numpy(), db1.numpy())
+        dh = back(d @ w1) if ctx.needs_input_grad[0] else None  # in h's layout, the RNN's own
         return dh, (x.t() @ d).t(), db1.sum(0), dw2.sum(0), g.sum(0)
 
 
@@ -85,6 +115,7 @@ def fused(head: nn.Sequential, h: torch.Tensor) -> bool:
     return (
         _enabled
         and h.device.type == "cpu"
+        and h.dim() == 3
         and torch.is_grad_enabled()
         and h.dtype in (torch.float32, torch.float64)
         and len(head) == 3
@@ -108,7 +139,7 @@ def unfused():
 
 
 def step_head(head: nn.Sequential, h: torch.Tensor) -> torch.Tensor:
-    """`head(h)` for h (..., hidden): the same forward, on CPU with the fused backward."""
+    """`head(h)` for h (B, L, hidden): the same function, on CPU with the fused backward."""
     if not fused(head, h):
         return head(h)
     first, last = head[0], head[2]
