@@ -10,11 +10,13 @@ Measured in the benchmarks' training step (batch 256, W = 100, interleaved in on
 faster at 1 and 2 threads.
 
 The forward reads the rows where the RNN left them (its CPU output is time-major under the batch-first
-view), with no copy, and in float32 runs the first Linear as oneDNN's 1x1 convolution over them as a
-channels-last map: for K = 32 that kernel ran 1.9-2.1x faster than MKL's GEMM (4.6 against 9.6 ms at 1
-thread), the training step 1.01-1.11x. Its sums may run in another order than nn.Linear's, so the
-forward agrees with nn.Sequential's to round-off (float64 keeps nn.Linear's GEMM: the same bits); the
-backward matches autograd's to round-off (tested in float64).
+view), with no copy, and in float32 runs the first Linear and its ReLU as oneDNN's 1x1 convolution with
+the ReLU fused, over the rows viewed as a channels-last map: for K = 32 that convolution ran 1.9-2.1x
+faster than MKL's GEMM (4.6 against 9.6 ms at 1 thread), and the fused ReLU saves a pass over the 26 MB
+of hidden activations; training steps 1.09-1.13x faster at 1 thread, 1.03-1.11x at 2. Its sums may run
+in another order than nn.Linear's, so the forward agrees with nn.Sequential's to float32 round-off
+(float64 keeps nn.Linear's GEMM: the same bits); the backward matches autograd's to round-off (tested
+in float64).
 
 fastmath stays off and the row partition is fixed (PARTS), so the numba sums come out the same on every
 run and thread count.
@@ -74,13 +76,20 @@ def _rows(h: torch.Tensor):
     return h.view(b * length, k), (b, length), lambda y: y.view(b, length, -1)
 
 
-def _first_linear(x: torch.Tensor, split: tuple[int, int], w: torch.Tensor, bias: torch.Tensor):
-    """F.linear(x, w, bias) for rows x (N, K): in float32, where oneDNN is there, as its 1x1 convolution
-    of the rows viewed as an (n0, K, 1, n1) channels-last map (the rows' memory as it is)."""
-    if x.dtype != torch.float32 or not torch.backends.mkldnn.is_available():
-        return F.linear(x, w, bias)
+# oneDNN's convolution with a fused ReLU (what Inductor's CPU fusions call), where this build has it
+_CONV_RELU = torch.backends.mkldnn.is_available() and getattr(torch.ops.mkldnn, "_convolution_pointwise",
+                                                              None)
+
+
+def _hidden(x: torch.Tensor, split: tuple[int, int], w: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """ReLU(F.linear(x, w, bias)) for rows x (N, K): in float32, where oneDNN is there, its 1x1
+    convolution with the ReLU fused, of the rows viewed as an (n0, K, 1, n1) channels-last map (their
+    memory as it is)."""
+    if x.dtype != torch.float32 or not _CONV_RELU:
+        return F.relu(F.linear(x, w, bias), inplace=True)
     n0, n1 = split
-    y = F.conv2d(x.view(n0, n1, -1).permute(0, 2, 1).unsqueeze(2), w[:, :, None, None], bias)
+    x4 = x.view(n0, n1, -1).permute(0, 2, 1).unsqueeze(2)
+    y = _CONV_RELU(x4, w[:, :, None, None], bias, [0, 0], [1, 1], [1, 1], 1, "relu", [None], "")
     return y.permute(0, 2, 3, 1).reshape(n0 * n1, w.shape[0])  # a view where oneDNN kept channels last
 
 
@@ -88,7 +97,7 @@ class _StepHead(torch.autograd.Function):
     @staticmethod
     def forward(ctx, h, w1, b1, w2, b2):
         x, split, back = _rows(h)
-        r = _first_linear(x, split, w1, b1).relu_()
+        r = _hidden(x, split, w1, b1)
         ctx.save_for_backward(x, r, w1, w2)
         ctx.back = back
         return back(F.linear(r, w2, b2))
