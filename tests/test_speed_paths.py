@@ -276,12 +276,19 @@ def test_step_heads_fused_backward_matches_autograds(key, out_channels):
         torch.testing.assert_close(a, r, rtol=1e-10, atol=1e-12)
 
 
+@pytest.mark.parametrize("onednn", [True, False])
 @pytest.mark.parametrize("layout", ["time-major", "batch-major"])
-def test_step_heads_float32_path_matches_the_plain_modules(layout):
-    """float32 runs the first Linear as oneDNN's 1x1 convolution over the rows where they lie (the
-    RNN's time-major output, or a contiguous one): the same function to float32 round-off, forward and
-    gradients, with the output and the input gradient in the layouts the model hands on."""
+def test_step_heads_float32_path_matches_the_plain_modules(layout, onednn, monkeypatch):
+    """float32 runs the first Linear and its ReLU as oneDNN's fused 1x1 convolution over the rows where
+    they lie (the RNN's time-major output, or a contiguous one), or as F.linear where a build lacks it:
+    the same function to float32 round-off, forward and gradients, with the output and the input
+    gradient in the layouts the model hands on."""
     from motorsweep.models import step_head
+
+    if onednn and not step_head._CONV_RELU:
+        pytest.skip("this torch build has no oneDNN fused convolution")
+    if not onednn:
+        monkeypatch.setattr(step_head, "_CONV_RELU", None)
 
     torch.manual_seed(0)
     head = torch.nn.Sequential(torch.nn.Linear(32, 256), torch.nn.ReLU(inplace=True), torch.nn.Linear(256, 3))
