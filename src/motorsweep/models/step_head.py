@@ -13,7 +13,7 @@ The forward reads the rows where the RNN left them (its CPU output is time-major
 view), with no copy, and in float32 runs the first Linear and its ReLU as oneDNN's 1x1 convolution with
 the ReLU fused, over the rows viewed as a channels-last map: for K = 32 that convolution ran 1.9-2.1x
 faster than MKL's GEMM (4.6 against 9.6 ms at 1 thread), and the fused ReLU saves a pass over the 26 MB
-of hidden activations; training steps 1.09-1.13x faster at 1 thread, 1.03-1.11x at 2. Its sums may run
+of hidden activations; training steps 1.09-1.13x faster at 1 thread, 1.03-1.13x at 2. Its sums may run
 in another order than nn.Linear's, so the forward agrees with nn.Sequential's to float32 round-off
 (float64 keeps nn.Linear's GEMM: the same bits); the backward matches autograd's to round-off (tested
 in float64).
