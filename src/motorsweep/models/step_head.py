@@ -77,8 +77,8 @@ def _rows(h: torch.Tensor):
 
 
 # oneDNN's convolution with a fused ReLU (what Inductor's CPU fusions call), where this build has it
-_CONV_RELU = torch.backends.mkldnn.is_available() and getattr(torch.ops.mkldnn, "_convolution_pointwise",
-                                                              None)
+_ONEDNN = torch.backends.mkldnn.is_available()
+_CONV_RELU = getattr(torch.ops.mkldnn, "_convolution_pointwise", None) if _ONEDNN else None
 
 
 def _hidden(x: torch.Tensor, split: tuple[int, int], w: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
