@@ -320,6 +320,9 @@ def test_step_head_keeps_the_plain_path_where_it_does_not_apply():
     assert step_head.fused(one, h)
     with torch.no_grad():
         assert not step_head.fused(one, h)
+        # without autograd (validation) the forward still reads the RNN's time-major rows in place
+        rows = torch.randn(7, 2, 32).transpose(0, 1)
+        torch.testing.assert_close(step_head.step_head(one, rows), one(rows))
     torch.testing.assert_close(step_head.step_head(one, h), one(h))
 
 

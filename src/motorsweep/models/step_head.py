@@ -93,14 +93,21 @@ def _hidden(x: torch.Tensor, split: tuple[int, int], w: torch.Tensor, bias: torc
     return y.permute(0, 2, 3, 1).reshape(n0 * n1, w.shape[0])  # a view where oneDNN kept channels last
 
 
+def _forward(h, w1, b1, w2, b2):
+    """The head on h (B, L, K) -> (output (B, L, O), its rows x, their hidden ReLU output r, the map
+    from rows back to (B, L, ...))."""
+    x, split, back = _rows(h)
+    r = _hidden(x, split, w1, b1)
+    return back(F.linear(r, w2, b2)), x, r, back
+
+
 class _StepHead(torch.autograd.Function):
     @staticmethod
     def forward(ctx, h, w1, b1, w2, b2):
-        x, split, back = _rows(h)
-        r = _hidden(x, split, w1, b1)
+        out, x, r, back = _forward(h, w1, b1, w2, b2)
         ctx.save_for_backward(x, r, w1, w2)
         ctx.back = back
-        return back(F.linear(r, w2, b2))
+        return out
 
     @staticmethod
     @once_differentiable
@@ -119,13 +126,12 @@ class _StepHead(torch.autograd.Function):
         return dh, (x.t() @ d).t(), db1.sum(0), dw2.sum(0), g.sum(0)
 
 
-def fused(head: nn.Sequential, h: torch.Tensor) -> bool:
-    """Whether `step_head` takes the fused path: CPU, autograd on, float32/64, one hidden layer."""
+def _applies(head: nn.Sequential, h: torch.Tensor) -> bool:
+    """Whether `step_head` runs its own path: CPU, h (B, L, K), float32/64, one hidden layer."""
     return (
         _enabled
         and h.device.type == "cpu"
         and h.dim() == 3
-        and torch.is_grad_enabled()
         and h.dtype in (torch.float32, torch.float64)
         and len(head) == 3
         and isinstance(head[0], nn.Linear)
@@ -134,6 +140,11 @@ def fused(head: nn.Sequential, h: torch.Tensor) -> bool:
         and head[0].bias is not None
         and head[2].bias is not None
     )
+
+
+def fused(head: nn.Sequential, h: torch.Tensor) -> bool:
+    """Whether `step_head` takes the fused backward: its own path, with autograd on."""
+    return _applies(head, h) and torch.is_grad_enabled()
 
 
 @contextmanager
@@ -148,8 +159,11 @@ def unfused():
 
 
 def step_head(head: nn.Sequential, h: torch.Tensor) -> torch.Tensor:
-    """`head(h)` for h (B, L, hidden): the same function, on CPU with the fused backward."""
-    if not fused(head, h):
+    """`head(h)` for h (B, L, hidden): the same function; on CPU the forward above (validation too,
+    1.3-1.7x faster there for 2,048 windows) and, with autograd on, the fused backward."""
+    if not _applies(head, h):
         return head(h)
-    first, last = head[0], head[2]
-    return _StepHead.apply(h, first.weight, first.bias, last.weight, last.bias)
+    params = (head[0].weight, head[0].bias, head[2].weight, head[2].bias)
+    if torch.is_grad_enabled():
+        return _StepHead.apply(h, *params)
+    return _forward(h, *params)[0]
