@@ -149,7 +149,8 @@ def fused(head: nn.Sequential, h: torch.Tensor) -> bool:
 
 @contextmanager
 def unfused():
-    """Inside, heads run their plain modules: a FLOP counter then sees the backward's products too."""
+    """Inside, heads run their plain modules: a FLOP counter then sees the backward's products too, and
+    the modules' forward hooks fire (`describe`)."""
     global _enabled
     before, _enabled = _enabled, False
     try:
