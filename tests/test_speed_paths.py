@@ -199,8 +199,15 @@ def test_rnn_skip_gives_the_same_through_nn_rnn_as_on_cpus_fast_path(monkeypatch
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("p", [0.5, 0.2, 0.75])
-def test_cpu_dropout_draws_nn_dropouts_mask_and_leaves_the_generator_as_it(dtype, p):
+@pytest.mark.parametrize("numba_mask", [True, False], ids=["numba-mask", "torch-fallback"])
+def test_cpu_dropout_draws_nn_dropouts_mask_and_leaves_the_generator_as_it(dtype, p, numba_mask, monkeypatch):
+    from motorsweep.models import dropout_mask
     from motorsweep.models.feedforward import Dropout
+
+    if numba_mask:
+        assert dropout_mask.mask((2,), 0.5, dtype) is not None  # this build's generator passes the check
+    else:
+        monkeypatch.setattr(dropout_mask, "_checked", False)
 
     x = torch.randn(64, 300, dtype=dtype, requires_grad=True)
     seed = torch.randn(64, 300, dtype=dtype)
@@ -215,6 +222,35 @@ def test_cpu_dropout_draws_nn_dropouts_mask_and_leaves_the_generator_as_it(dtype
         assert torch.equal(a, r)
     assert results[0][0].eq(0).any() and results[0][0].ne(0).any()
     assert torch.equal(Dropout(p).eval()(x), x)
+
+
+@pytest.mark.parametrize("skip", [0, 1, 2, 311, 623, 624, 625, 1249])
+@pytest.mark.parametrize("shape", [(256, 512), (3, 311), (1,), (0, 4)])
+def test_the_numba_dropout_mask_is_bernoullis_from_any_point_of_the_stream(skip, shape):
+    """Every position of the Mersenne Twister's 624-word block (odd ones split each draw's two words
+    across blocks), small and block-spanning masks: bernoulli_'s mask and generator state."""
+    from motorsweep.models import dropout_mask
+
+    runs = []
+    for ours in (True, False):
+        torch.manual_seed(5)
+        torch.empty(skip).uniform_()  # float32: one word per element, so any offset in the block
+        if ours:
+            noise = dropout_mask.mask(shape, 0.7, torch.float32)
+        else:
+            noise = torch.empty(shape, dtype=torch.float64).bernoulli_(0.7).float().div_(0.7)
+        runs.append((noise, torch.default_generator.get_state(), torch.rand(3)))
+    for a, r in zip(*runs, strict=True):
+        assert torch.equal(a, r)
+
+
+def test_the_numba_dropout_mask_falls_back_where_the_generator_is_not_the_one_it_reads(monkeypatch):
+    from motorsweep.models import dropout_mask
+
+    monkeypatch.setattr(dropout_mask, "_checked", None)
+    monkeypatch.setattr(dropout_mask, "_STATE_BYTES", 5057)  # another build's state layout
+    assert dropout_mask.mask((4, 4), 0.5, torch.float32) is None
+    assert dropout_mask.mask((4, 4), 0.5, torch.bfloat16) is None  # a dtype it does not write
 
 
 def test_ffnn_trains_the_same_with_either_dropout():

@@ -7,24 +7,29 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from . import dropout_mask
+
 
 class Dropout(nn.Dropout):
-    """nn.Dropout that draws the same mask on CPU, 2.3x faster.
+    """nn.Dropout that draws the same mask on CPU, 6x faster.
 
-    On CPU, F.dropout draws its mask with `bernoulli_`, element by element (1.5 ms for a 256 x 512
+    On CPU, F.dropout draws its mask with `bernoulli_`, element by element (1.6 ms for a 256 x 512
     batch, 19 % of an FFNN step at 2 threads). `bernoulli_(q)` compares one float64 uniform draw per
-    element with q, so drawing those uniforms in bulk with `uniform_` gives the identical mask, the
-    identical output and gradient, and leaves the generator in the identical state. CUDA (whose fused
-    kernel is fast) and in-place use take nn.Dropout's path.
+    element with q; `dropout_mask` runs the generator's own stream for those draws in numba, a block of
+    624 words at a time (0.25 ms; `uniform_` and a compare, the fallback, take 0.6). The identical mask,
+    output and gradient, and the generator in the identical state after. CUDA (whose fused kernel is
+    fast) and in-place use take nn.Dropout's path.
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not self.training or self.inplace or x.device.type != "cpu" or not 0 < self.p < 1:
             return super().forward(x)
         keep = 1.0 - self.p
-        noise = torch.empty(x.shape, dtype=torch.float64).uniform_().lt_(keep)
         # as F.dropout: a 0/1 mask in x's dtype divided by keep, then a multiply (backward: grad * noise)
-        return x * noise.to(x.dtype).div_(keep)
+        noise = dropout_mask.mask(tuple(x.shape), keep, x.dtype)
+        if noise is None:
+            noise = torch.empty(x.shape, dtype=torch.float64).uniform_().lt_(keep).to(x.dtype).div_(keep)
+        return x * noise
 
 
 def mlp(

@@ -1,0 +1,135 @@
+"""The CPU dropout mask that nn.Dropout draws, from the same generator stream, 2-3x faster.
+
+On CPU, `bernoulli_(keep)` compares one float64 uniform per element with `keep`, drawn one at a time
+through the default generator's locked Mersenne Twister: 0.6 ms for a 256 x 512 mask, 8 % of an FFNN
+training step at 2 threads. The twister's state is readable (`Generator.get_state()`), so this module
+runs the same MT19937 stream in numba, a whole 624-word block at a time (twist, temper and compare are
+loops LLVM vectorises), writes the scaled mask directly, and hands the advanced state back: the
+identical mask and the identical generator state after (0.24 ms for that mask).
+
+A float64 uniform takes two words, hi then lo: u = ((hi << 32 | lo) & (2^53 - 1)) / 2^53, as ATen's
+`uniform_real_distribution<double>` builds it. So u < keep is the integer test
+((hi & (2^21 - 1)) << 32 | lo) < ceil(keep * 2^53).
+
+The generator's state is read with the layout of ATen's `CPUGeneratorImplState`. `mask()` checks itself
+against `uniform_` once per process on a scratch generator and returns None if anything differs (another
+torch build, another generator), and the caller keeps torch's own draw.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import torch
+
+N, M = 624, 397  # MT19937's state words and its twist offset
+_U = np.uint32
+_STATE_BYTES = 5056  # sizeof(CPUGeneratorImplState)
+_LEFT, _NEXT, _WORDS = 8, 16, 24  # its offsets: int32 left, uint64 next, uint64 state[624]
+_checked: bool | None = None  # the self-check's verdict, once per process
+
+
+@numba.njit(cache=True, inline="always")
+def _twist(mt, new):
+    """The next 624 words of state, in place (`new` is scratch): MT19937's recurrence, in three loops
+    without a dependence shorter than the vector width."""
+    for i in range(N - 1):
+        y = (mt[i] & _U(0x80000000)) | (mt[i + 1] & _U(0x7FFFFFFF))
+        new[i] = (y >> _U(1)) ^ (_U(0x9908B0DF) * (y & _U(1)))
+    for i in range(N - M):
+        new[i] ^= mt[i + M]
+    for i in range(N - M, N - 1):
+        new[i] ^= new[i + M - N]  # reads a word already twisted, 227 before
+    y = (mt[N - 1] & _U(0x80000000)) | (new[0] & _U(0x7FFFFFFF))
+    new[N - 1] = new[M - 1] ^ (y >> _U(1)) ^ (_U(0x9908B0DF) * (y & _U(1)))
+    for i in range(N):
+        mt[i] = new[i]
+
+
+@numba.njit(cache=True, inline="always")
+def _temper(mt, out):
+    for i in range(N):
+        y = mt[i]
+        y ^= y >> _U(11)
+        y ^= (y << _U(7)) & _U(0x9D2C5680)
+        y ^= (y << _U(15)) & _U(0xEFC60000)
+        y ^= y >> _U(18)
+        out[i] = y
+
+
+@numba.njit(cache=True)
+def _fill(mt, pos, out, limit, scale):
+    """out[k] = scale where the k-th float64 uniform of the stream is below keep (limit = ceil(keep *
+    2^53)), else 0. mt: the state words, pos: the index of the next word to read (N: twist first).
+    Advances mt and returns the new pos."""
+    new = np.empty(N, np.uint32)
+    words = np.empty(N + 1, np.uint32)  # words[0]: a pair's hi word carried over from the last block
+    _temper(mt, words[1:])
+    first = pos + 1  # where the next unread word sits in `words`
+    k, n = 0, out.size
+    while k < n:
+        pairs = min((N + 1 - first) // 2, n - k)
+        for j in range(pairs):
+            hi = words[first + 2 * j] & _U(0x1FFFFF)
+            v = (np.uint64(hi) << np.uint64(32)) | np.uint64(words[first + 2 * j + 1])
+            out[k + j] = scale if v < limit else 0.0
+        k += pairs
+        first += 2 * pairs
+        pos = first - 1
+        if k < n:
+            carry = first == N  # one word left in the block: the next pair's hi
+            if carry:
+                words[0] = words[N]
+            _twist(mt, new)
+            _temper(mt, words[1:])
+            first, pos = (0, 0) if carry else (1, 0)
+    return pos
+
+
+def _draw(shape: tuple[int, ...], keep: float, dtype: torch.dtype, gen: torch.Generator) -> torch.Tensor:
+    raw = gen.get_state()
+    state = raw.numpy()
+    left = int(state[_LEFT:_LEFT + 4].view(np.int32)[0])
+    nxt = int(state[_NEXT:_NEXT + 8].view(np.uint64)[0])
+    mt = state[_WORDS:_WORDS + 8 * N].view(np.uint64).astype(np.uint32)
+    # ATen's engine twists when `left` reaches 1 (also right after seeding, where next is 0)
+    pos = nxt if left > 1 else N
+    scale = torch.ones(1, dtype=dtype).div_(keep).item()  # the value F.dropout's mask / keep holds
+    out = torch.empty(shape, dtype=dtype)
+    if out.numel() == 0:
+        return out
+    limit = np.uint64(np.ceil(keep * 2.0**53))
+    pos = _fill(mt, pos, out.numpy().reshape(-1), limit, scale)
+    state[_WORDS:_WORDS + 8 * N].view(np.uint64)[:] = mt
+    state[_LEFT:_LEFT + 4].view(np.int32)[0] = N + 1 - pos
+    state[_NEXT:_NEXT + 8].view(np.uint64)[0] = pos
+    gen.set_state(raw)
+    return out
+
+
+def _self_check() -> bool:
+    """Whether `_draw` gives `uniform_`'s mask and leaves the generator as `uniform_` does, from a few
+    positions in the stream (odd ones make every pair straddle a block)."""
+    if torch.default_generator.get_state().numel() != _STATE_BYTES:
+        return False
+    for offset, size, keep in ((0, 1500, 0.5), (1, 700, 0.8), (311, 5, 0.25), (623, 1248, 0.5)):
+        ours, ref = torch.Generator().manual_seed(7), torch.Generator().manual_seed(7)
+        for g in (ours, ref):
+            torch.empty(offset, dtype=torch.float64).uniform_(generator=g)
+        got = _draw((size,), keep, torch.float32, ours)
+        want = torch.empty(size, dtype=torch.float64).uniform_(generator=ref).lt_(keep).float().div_(keep)
+        if not (torch.equal(got, want) and torch.equal(ours.get_state(), ref.get_state())):
+            return False
+    return True
+
+
+def mask(shape: tuple[int, ...], keep: float, dtype: torch.dtype) -> torch.Tensor | None:
+    """`torch.empty(shape, dtype=float64).uniform_().lt_(keep).to(dtype).div_(keep)` on the default CPU
+    generator, with the same bits and the generator advanced the same; None where this build's generator
+    is not the one this module reads (then draw with torch)."""
+    global _checked
+    if dtype not in (torch.float32, torch.float64) or not 0 < keep < 1:
+        return None
+    if _checked is None:
+        _checked = _self_check()
+    return _draw(shape, keep, dtype, torch.default_generator) if _checked else None
