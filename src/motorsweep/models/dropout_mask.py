@@ -1,11 +1,12 @@
-"""The CPU dropout mask that nn.Dropout draws, from the same generator stream, 2-3x faster.
+"""The CPU dropout mask that nn.Dropout draws, from the same generator stream, 6x faster.
 
-On CPU, `bernoulli_(keep)` compares one float64 uniform per element with `keep`, drawn one at a time
-through the default generator's locked Mersenne Twister: 0.6 ms for a 256 x 512 mask, 8 % of an FFNN
-training step at 2 threads. The twister's state is readable (`Generator.get_state()`), so this module
-runs the same MT19937 stream in numba, a whole 624-word block at a time (twist, temper and compare are
-loops LLVM vectorises), writes the scaled mask directly, and hands the advanced state back: the
-identical mask and the identical generator state after (0.24 ms for that mask).
+On CPU, `bernoulli_(keep)` compares one float64 uniform per element with `keep` (1.6 ms for a 256 x 512
+mask). Drawing those uniforms in bulk with `uniform_` still runs the default generator's Mersenne
+Twister one word at a time behind its lock: 0.6 ms, 8 % of an FFNN training step at 2 threads. The
+twister's state is readable (`Generator.get_state()`), so this module runs the same MT19937 stream in
+numba, a whole 624-word block at a time (twist, temper and compare are loops LLVM vectorises), writes
+the scaled mask directly, and hands the advanced state back: the identical mask and the identical
+generator state after (0.25 ms for that mask).
 
 A float64 uniform takes two words, hi then lo: u = ((hi << 32 | lo) & (2^53 - 1)) / 2^53, as ATen's
 `uniform_real_distribution<double>` builds it. So u < keep is the integer test
