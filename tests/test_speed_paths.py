@@ -408,3 +408,33 @@ def test_cpu_bf16_training_repeats_bit_for_bit(key):
         runs.append([p.detach().clone() for p in model.parameters()])
     for a, b in zip(*runs, strict=True):
         assert torch.equal(a, b)
+
+
+@pytest.mark.parametrize("optimizer", ["adam", "sgd"])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_the_fused_optimiser_trains_as_the_per_op_one(optimizer, dtype):
+    """make_optimizer's fused kernel against the same optimiser run op by op: the same weights after a
+    few steps (weight decay and momentum on), to round-off."""
+    from motorsweep.config import TrainerConfig
+    from motorsweep.models import build_model
+    from motorsweep.train.loop import make_optimizer
+
+    cfg = TrainerConfig(optimizer=optimizer, lr=1e-2, weight_decay=1e-3, momentum=0.9)
+    runs = []
+    for fused in (True, False):
+        torch.manual_seed(3)
+        model = build_model({"name": "ffnn_shallow"}, 20).to(dtype)
+        opt = make_optimizer(model, cfg)
+        assert opt.defaults["fused"] is True
+        if not fused:
+            opt = type(opt)(model.parameters(), **{**opt.defaults, "fused": None})
+        for step in range(5):
+            torch.manual_seed(step)
+            opt.zero_grad()
+            model(torch.randn(16, 3, 20, dtype=dtype)).square().mean().backward()
+            opt.step()
+        runs.append([p.detach().clone() for p in model.parameters()])
+    # float32: where Adam's second moment is tiny its step (lr * m / sqrt(v)) carries the round-off of both
+    tol = {"rtol": 1e-4, "atol": 1e-5} if dtype == torch.float32 else {"rtol": 1e-12, "atol": 1e-14}
+    for a, r in zip(*runs, strict=True):
+        torch.testing.assert_close(a, r, **tol)
