@@ -118,10 +118,11 @@ def n_batches(n: int, batch_size: int) -> int:
 def make_optimizer(model: torch.nn.Module, cfg: TrainerConfig) -> torch.optim.Optimizer:
     """Adam or SGD, as PyTorch's fused kernels where the parameters' device has them (CPU and CUDA).
 
-    The default optimiser runs a parameter's update as separate elementwise ops (Adam: seven, each a pass
-    through memory); the fused kernel makes one pass. On CPU the Shallow FFNN's Adam step took 3.0 ms that way
-    against 0.7 fused, beside 5.4 ms of forward and backward at batch 128. The update is the same
-    formula, equal to float32 round-off."""
+    The default optimiser runs a parameter's update as separate elementwise ops (Adam: seven, each a
+    pass through memory); the fused kernel makes one pass. On CPU the Shallow FFNN's Adam step took 2.1
+    ms that way against 0.7 fused, beside 5.4 ms of forward and backward at batch 128: its training step
+    1.14-1.21x faster, the CNNs' 1.05x (`bench/bench_trainer_step.py`). The update is the same formula,
+    equal to float32 round-off."""
     params = list(model.parameters())
     fused = all(p.device.type in ("cpu", "cuda") and p.is_floating_point() for p in params) or None
     if cfg.optimizer == "adam":
