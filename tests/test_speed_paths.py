@@ -307,7 +307,6 @@ def test_step_heads_fused_backward_matches_autograds(key, out_channels):
             out = model(x)
             out.backward(seed)
         results.append([out.detach(), x.grad.clone()] + [p.grad.clone() for p in model.parameters()])
-    assert torch.equal(results[0][0], results[1][0])  # float64: the forward is nn.Linear's own GEMM
     for a, r in zip(*results, strict=True):
         torch.testing.assert_close(a, r, rtol=1e-10, atol=1e-12)
 

@@ -10,6 +10,11 @@ from torch import nn
 from .step_head import step_head
 
 
+def cpu_bf16_native() -> bool:
+    """Whether this CPU computes bf16 in hardware (AVX512-BF16 or AMX), so bf16 autocast pays there."""
+    return torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
+
+
 class RecurrentNet(nn.Module):
     """Stacked nn.RNN / nn.LSTM over the window, then the same small MLP at every step.
 
@@ -50,5 +55,13 @@ class RecurrentNet(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: (B, C_in, W) -> (B, C_out, W)."""
-        h, _ = self.rnn(x.transpose(1, 2))  # (B, W, hidden)
+        x = x.transpose(1, 2)
+        cpu_autocast = x.device.type == "cpu" and torch.is_autocast_enabled("cpu")
+        if isinstance(self.rnn, nn.LSTM) and cpu_autocast and not cpu_bf16_native():
+            # CPU autocast sends nn.LSTM to oneDNN's bf16 LSTM, which CPUs without bf16 (AVX2 ones) lack:
+            # the call fails there. Such a CPU runs the LSTM in float32, as it computes bf16 anyway.
+            with torch.autocast("cpu", enabled=False):
+                h, _ = self.rnn(x.float())
+        else:
+            h, _ = self.rnn(x)  # (B, W, hidden)
         return step_head(self.head, h).transpose(1, 2)  # on CPU with a fused backward (`step_head`)

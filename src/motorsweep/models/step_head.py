@@ -15,8 +15,9 @@ the ReLU fused, over the rows viewed as a channels-last map: for K = 32 that con
 faster than MKL's GEMM (4.6 against 9.6 ms at 1 thread), and the fused ReLU saves a pass over the 26 MB
 of hidden activations; training steps 1.09-1.13x faster at 1 thread, 1.03-1.13x at 2. Its sums may run
 in another order than nn.Linear's, so the forward agrees with nn.Sequential's to float32 round-off
-(float64 keeps nn.Linear's GEMM: the same bits); the backward matches autograd's to round-off (tested
-in float64).
+(float64 keeps nn.Linear's GEMM, on the rows in their memory order: a BLAS may round a row by where
+it sits among the rows, as MKL does on AMD's AVX2 CPUs); the backward matches autograd's to round-off
+(tested in float64).
 
 fastmath stays off and the row partition is fixed (PARTS), so the numba sums come out the same on every
 run and thread count.
@@ -127,10 +128,12 @@ class _StepHead(torch.autograd.Function):
 
 
 def _applies(head: nn.Sequential, h: torch.Tensor) -> bool:
-    """Whether `step_head` runs its own path: CPU, h (B, L, K), float32/64, one hidden layer."""
+    """Whether `step_head` runs its own path: CPU, h (B, L, K), float32/64, no autocast (whose dtype its
+    kernels do not take), one hidden layer."""
     return (
         _enabled
         and h.device.type == "cpu"
+        and not torch.is_autocast_enabled("cpu")
         and h.dim() == 3
         and h.dtype in (torch.float32, torch.float64)
         and len(head) == 3

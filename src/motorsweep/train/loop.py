@@ -20,6 +20,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from motorsweep.config import TrainerConfig
 from motorsweep.losses import loss_sums, whole_set_value
+from motorsweep.models.recurrent import cpu_bf16_native
 from motorsweep.progress import Progress
 
 
@@ -67,11 +68,6 @@ def reuse_freed_memory() -> bool:
     except OSError:
         return False
     return bool(libc.mallopt(_M_MMAP_THRESHOLD, 1 << 30) and libc.mallopt(_M_TRIM_THRESHOLD, (1 << 31) - 1))
-
-
-def cpu_bf16_native() -> bool:
-    """Whether this CPU computes bf16 in hardware (AVX512-BF16 or AMX), so bf16 autocast pays there."""
-    return torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
 
 
 def autocast_dtype(device: torch.device, enabled: bool, cpu: bool = False) -> torch.dtype | None:
