@@ -6,7 +6,8 @@ Twister one word at a time behind its lock: 0.6 ms, 8 % of an FFNN training step
 twister's state is readable (`Generator.get_state()`), so this module runs the same MT19937 stream in
 numba, a whole 624-word block at a time (twist, temper and compare are loops LLVM vectorises), writes
 the scaled mask directly, and hands the advanced state back: the identical mask and the identical
-generator state after (0.25 ms for that mask).
+generator state after (0.25 ms for that mask on an AVX-512 Intel CPU, 0.21 on an AVX2 AMD one, where
+bernoulli_ takes 1.9).
 
 A float64 uniform takes two words, hi then lo: u = ((hi << 32 | lo) & (2^53 - 1)) / 2^53, as ATen's
 `uniform_real_distribution<double>` builds it. So u < keep is the integer test
@@ -58,6 +59,20 @@ def _temper(mt, out):
         out[i] = y
 
 
+@numba.njit(cache=True, inline="always")
+def _pairs(words, out, limit, scale):
+    """out[j] = scale where the float64 uniform of words[2j], words[2j + 1] is below keep, else 0.
+
+    Signed: v < 2^53, and AVX2 has a signed 64-bit compare but no unsigned one. Called on views that
+    start at offset 0, so LLVM vectorises the stride-2 loads on AVX2 too: both together 6x faster on an
+    AVX2 CPU than the same loop in place in `_fill` on unsigned words (0.16 against 0.99 ms for a 256 x
+    512 mask)."""
+    for j in range(out.size):
+        hi = np.int64(words[2 * j] & _U(0x1FFFFF))
+        v = (hi << np.int64(32)) | np.int64(words[2 * j + 1])
+        out[j] = scale if v < limit else 0.0
+
+
 @numba.njit(cache=True)
 def _fill(mt, pos, out, limit, scale):
     """out[k] = scale where the k-th float64 uniform of the stream is below keep (limit = ceil(keep *
@@ -70,10 +85,7 @@ def _fill(mt, pos, out, limit, scale):
     k, n = 0, out.size
     while k < n:
         pairs = min((N + 1 - first) // 2, n - k)
-        for j in range(pairs):
-            hi = words[first + 2 * j] & _U(0x1FFFFF)
-            v = (np.uint64(hi) << np.uint64(32)) | np.uint64(words[first + 2 * j + 1])
-            out[k + j] = scale if v < limit else 0.0
+        _pairs(words[first:first + 2 * pairs], out[k:k + pairs], limit, scale)
         k += pairs
         first += 2 * pairs
         pos = first - 1
@@ -99,7 +111,7 @@ def _draw(shape: tuple[int, ...], keep: float, dtype: torch.dtype, gen: torch.Ge
     out = torch.empty(shape, dtype=dtype)
     if out.numel() == 0:
         return out
-    limit = np.uint64(np.ceil(keep * 2.0**53))
+    limit = np.int64(np.ceil(keep * 2.0**53))
     pos = _fill(mt, pos, out.numpy().reshape(-1), limit, scale)
     state[_WORDS:_WORDS + 8 * N].view(np.uint64)[:] = mt
     state[_LEFT:_LEFT + 4].view(np.int32)[0] = N + 1 - pos
