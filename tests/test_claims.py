@@ -87,6 +87,7 @@ def _independent(client: MlflowClient, exp_id: str, where: str, metric: str) -> 
     return out
 
 
+@pytest.mark.slow  # 75 s on 2 cores (AMD EPYC): every arm at smoke scale, two seeds, the report
 def test_claims_sweep_at_smoke_scale_end_to_end(home, store, tmp_path):
     run_cli(["sweep=claims", "scale=smoke", f"arm={ARMS}", "seed=0,1", f"mlflow.tracking_uri={store}",
              *TINY], home, timeout=900)  # fmt: skip

@@ -114,7 +114,8 @@ def _sweep_args(store: str) -> list[str]:
     ]
 
 
-@pytest.mark.parametrize("attempt", [0, 1])
+# the second attempt repeats the first on a fresh file (the table-creation race): slow, 22 s
+@pytest.mark.parametrize("attempt", [0, pytest.param(1, marks=pytest.mark.slow)])
 def test_joblib_multirun_logs_four_children_under_one_parent_then_skips(home, tmp_path, attempt):
     store = f"sqlite:///{tmp_path / 'fresh.db'}"  # fresh file each time: the table-creation race
     run_cli(_sweep_args(store), home)
@@ -140,6 +141,7 @@ def test_joblib_multirun_logs_four_children_under_one_parent_then_skips(home, tm
         assert len(parents) == 1 and parents[0].data.tags["motorsweep.attempts"] == "2"  # no empty parent
 
 
+@pytest.mark.slow  # 33 s on 2 cores: a sweep killed mid-run, then run again to the end
 def test_killed_sweep_restarts_and_finishes_each_config_once(home, store, tmp_path):
     args = [
         "-m",
