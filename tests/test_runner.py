@@ -224,6 +224,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow  # 30 s: a training sweep against a real server (test_tracking talks to one by default)
 def test_logs_to_a_real_mlflow_server(home, tmp_path):
     port = _free_port()
     server = subprocess.Popen(
@@ -296,6 +297,7 @@ def test_bad_overrides_give_clear_errors(home, store, override, message):
     assert message in proc.stderr + proc.stdout
 
 
+@pytest.mark.slow  # 31 s; test_launcher's local_submitit sweep covers the path by default
 def test_submitit_launcher_path_runs_jobs_under_one_parent(home, store):
     # submitit_local: the same code path as submitit_slurm, with jobs as local processes
     run_cli(
