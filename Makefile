@@ -51,8 +51,12 @@ $(VENV)/.installed-tests: $(VENV)/.installed
 	$(PY) -m pip install --progress-bar on -e ".[$(EXTRAS),triton]"
 	touch $@
 
+# Most of the suite's time is subprocesses starting (each imports torch and MLflow: about 9 s on 2
+# cores) and tiny training runs, which leave a core idle: two pytest-xdist workers ran it 1.6x faster
+# on 2 cores. TEST_JOBS=0 runs it in one process (as `pytest` alone does).
+TEST_JOBS ?= 2
 test: $(VENV)/.installed-tests ## the default test suite (under 10 minutes on 2 cores)
-	$(PY) -m pytest -q $(ARGS)
+	$(PY) -m pytest -q -n $(TEST_JOBS) $(ARGS)
 
 test-slow: $(VENV)/.installed-tests ## the long tests only (marked slow)
 	$(PY) -m pytest -q -m slow $(ARGS)

@@ -1,11 +1,16 @@
-"""Shared fixtures and helpers: one tiny dataset per test session, a fresh MLflow store per test, a run
-configuration composed as Hydra composes it (`compose_run`), the CLI in a subprocess (`run_cli`)."""
+"""Shared fixtures and helpers: one tiny dataset per test session, a fresh MLflow store per test
+(`sqlite_store`), a run configuration composed as Hydra composes it (`compose_run`), the CLI in a
+subprocess (`run_cli`)."""
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import os
+import sqlite3
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -46,10 +51,33 @@ def compose_run(overrides: list[str]) -> dict:
         return config.resolved(compose("config", overrides=overrides))
 
 
+@functools.cache
+def _migrated_template() -> Path:
+    """One SQLite file with MLflow's tables, made once per test process by motorsweep's own
+    `tracking.configure` (MLflow's schema migrations take about 5 s per new file on 2 cores)."""
+    from motorsweep import tracking
+
+    db = Path(tempfile.mkdtemp(prefix="motorsweep_store_template_")) / "mlflow.db"
+    tracking.configure(f"sqlite:///{db}")
+    return db
+
+
+def sqlite_store(path: Path) -> str:
+    """The URI of a new SQLite MLflow store at `path`: a copy of the migrated template, so each test
+    gets its own empty store without paying for the migrations. Tests of the first touch of a file (its
+    table-creation race) use a path that does not exist instead."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # sqlite's backup API: a consistent copy even with the template's WAL still open in this process
+    with contextlib.closing(sqlite3.connect(_migrated_template())) as src, \
+            contextlib.closing(sqlite3.connect(path)) as dst:
+        src.backup(dst)
+    return f"sqlite:///{path}"
+
+
 @pytest.fixture
 def store(tmp_path) -> str:
-    """A fresh SQLite MLflow tracking URI for one test."""
-    return f"sqlite:///{tmp_path / 'mlflow.db'}"
+    """A fresh SQLite MLflow tracking URI for one test (tables already created: `sqlite_store`)."""
+    return sqlite_store(tmp_path / "mlflow.db")
 
 
 def run_cli(

@@ -12,7 +12,7 @@ import json
 import numpy as np
 import pytest
 
-from conftest import compose_run
+from conftest import compose_run, sqlite_store
 from motorsweep import config
 from motorsweep.report import load_runs, table2, table3, table4
 from motorsweep.report.tables import to_markdown
@@ -33,7 +33,7 @@ def with_steps(metrics: dict[str, float], val: float = 1000.0, test: float = 200
 
 @pytest.fixture
 def store(tmp_path) -> Store:
-    return Store(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    return Store(sqlite_store(tmp_path / 'mlflow.db'))
 
 
 def test_table2_leaves_out_runs_scored_with_other_eval_settings_or_steps(store):

@@ -16,7 +16,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 from mlflow.tracking import MlflowClient
 
-from conftest import REPO, compose_run, run_cli
+from conftest import REPO, compose_run, run_cli, sqlite_store
 from motorsweep import config, paths
 from motorsweep.models import MODELS, build_model, family, min_window
 
@@ -96,7 +96,7 @@ def test_same_config_and_seed_give_same_numbers(home, store, tmp_path):
 
     base = ["model=ffnn_shallow", "window=20", *FAST]
     a = run_job(compose_run([*base, f"mlflow.tracking_uri={store}"]))
-    b = run_job(compose_run([*base, f"mlflow.tracking_uri=sqlite:///{tmp_path / 'other.db'}"]))
+    b = run_job(compose_run([*base, f"mlflow.tracking_uri={sqlite_store(tmp_path / 'other.db')}"]))
     assert a["metrics"] == b["metrics"]
     again = run_job(compose_run([*base, f"mlflow.tracking_uri={store}"]))
     assert again["status"] == "skipped" and again["run_id"] == a["run_id"]
@@ -236,7 +236,7 @@ def test_logs_to_a_real_mlflow_server(home, tmp_path):
             "--port",
             str(port),
             "--backend-store-uri",
-            f"sqlite:///{tmp_path / 'server.db'}",
+            sqlite_store(tmp_path / "server.db"),
             "--artifacts-destination",
             str(tmp_path / "server_artifacts"),
             "--workers",

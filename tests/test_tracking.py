@@ -19,6 +19,7 @@ import pytest
 from mlflow import MlflowClient
 from omegaconf import OmegaConf
 
+from conftest import sqlite_store
 from motorsweep import paths, tracking
 from motorsweep.record import FAILURE_TAG
 from motorsweep.tracking import (
@@ -41,8 +42,8 @@ APP = REPO / "tests" / "apps" / "tiny_sweep.py"
 
 @pytest.fixture(scope="module")
 def shared_store(tmp_path_factory) -> str:
-    # Creating a store's tables costs a second or two; tests that need no fresh file share one.
-    return f"sqlite:///{tmp_path_factory.mktemp('shared') / 'mlflow.db'}"
+    # tests that need no store of their own share one
+    return sqlite_store(tmp_path_factory.mktemp("shared") / "mlflow.db")
 
 
 @pytest.fixture
@@ -294,7 +295,7 @@ def server(tmp_path):
         port = s.getsockname()[1]
     cmd = [str(Path(sys.executable).with_name("mlflow")), "server", "--host", "127.0.0.1",
            "--port", str(port), "--workers", "1",
-           "--backend-store-uri", f"sqlite:///{tmp_path / 'server.db'}",
+           "--backend-store-uri", sqlite_store(tmp_path / "server.db"),
            "--artifacts-destination", str(tmp_path / "server_artifacts")]
     log = open(tmp_path / "server.log", "w")
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
@@ -432,7 +433,7 @@ def run_app(tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess:
 
 
 def test_real_hydra_multirun_gets_one_parent_and_child_runs(tmp_path):
-    store = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    store = sqlite_store(tmp_path / 'mlflow.db')
     sweep_dir = tmp_path / "sweep"
     proc = run_app(tmp_path, "x=1,2,3", f"tracking_uri={store}", f"hydra.sweep.dir={sweep_dir}")
     assert proc.returncode == 0, proc.stderr
@@ -455,7 +456,7 @@ def test_real_hydra_multirun_gets_one_parent_and_child_runs(tmp_path):
 @pytest.mark.slow
 def test_parallel_joblib_jobs_find_the_parent_the_callback_made(tmp_path):
     # loky workers start after the callback: they inherit MOTORSWEEP_PARENT_RUN_ID and a ready store.
-    store = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    store = sqlite_store(tmp_path / 'mlflow.db')
     sweep_dir = tmp_path / "sweep"
     proc = run_app(tmp_path, "x=1,2,3,4", f"tracking_uri={store}", f"hydra.sweep.dir={sweep_dir}",
                    "hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
@@ -469,7 +470,7 @@ def test_parallel_joblib_jobs_find_the_parent_the_callback_made(tmp_path):
 
 
 def test_real_hydra_multirun_with_a_raising_job_closes_parent_failed(tmp_path):
-    store = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    store = sqlite_store(tmp_path / 'mlflow.db')
     sweep_dir = tmp_path / "sweep"
     proc = run_app(tmp_path, "x=1,2", "fail_on=1", f"tracking_uri={store}", f"hydra.sweep.dir={sweep_dir}")
     assert proc.returncode == 1 and "failed on purpose" in proc.stderr  # Hydra re-raises after the batch
