@@ -134,10 +134,17 @@ def test_the_recurrence_kernels_leave_torchs_thread_count_alone():
     assert out.stdout.strip() == "1"
 
 
+@pytest.mark.parametrize("im2col", [False, True])
 @pytest.mark.parametrize("key", ["cnn_shallow", "cnn_deep"])
-def test_channels_last_cnn_matches_the_channel_major_modules(key):
-    from motorsweep.models import build_model
+def test_channels_last_cnn_matches_the_channel_major_modules(key, im2col, monkeypatch):
+    """On either path the CNNs' channels-last convolutions take (oneDNN's, or im2col + GEMM, which a CPU
+    with AVX2 at most takes), against the plain channel-major modules, float64, every layer's dx too."""
+    from motorsweep.models import build_model, nhwc
 
+    monkeypatch.setattr(nhwc, "im2col_convs_pay", lambda: im2col)
+    taken = []
+    real = nhwc._Im2colConv.apply
+    monkeypatch.setattr(nhwc._Im2colConv, "apply", lambda *a: taken.append(1) or real(*a))
     torch.manual_seed(1)
     model = build_model({"name": key}, 100, out_channels=3).double()
 
@@ -156,6 +163,25 @@ def test_channels_last_cnn_matches_the_channel_major_modules(key):
         results.append([out.detach(), x.grad.clone()] + [p.grad.clone() for p in model.parameters()])
     for a, r in zip(*results, strict=True):
         torch.testing.assert_close(a, r, rtol=1e-9, atol=1e-11)
+    assert len(taken) == (len(model.convs) if im2col else 0)
+
+
+def test_the_im2col_convolution_trains_float32_as_onednns(monkeypatch):
+    """The Deep CNN's float32 training step, batch 64: the same loss and gradients on both paths."""
+    from motorsweep.models import build_model, nhwc
+
+    torch.manual_seed(2)
+    model = build_model({"name": "cnn_deep"}, 100, out_channels=1)
+    x = torch.randn(64, 3, 100)
+    grads = []
+    for im2col in (False, True):
+        monkeypatch.setattr(nhwc, "im2col_convs_pay", lambda flag=im2col: flag)
+        model.zero_grad(set_to_none=True)
+        model(x).square().mean().backward()
+        grads.append([p.grad.clone() for p in model.parameters()])
+        assert all(p.grad.is_contiguous() for p in model.parameters())
+    for a, b in zip(*grads, strict=True):
+        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-6)
 
 
 @pytest.mark.parametrize("bidirectional", [False, True])

@@ -20,13 +20,14 @@ def conv_lengths(window: int, kernels: Sequence[int], strides: Sequence[int]) ->
     return lengths
 
 
-def conv_stack(in_channels: int, channels: Sequence[int], kernels: Sequence[int], strides: Sequence[int]):
+def conv_stack(in_channels: int, channels: Sequence[int], kernels: Sequence[int], strides: Sequence[int],
+               gemm: bool = False):
     """Conv1d + ReLU per layer (no padding), as an nn.ModuleList of nn.Sequential(conv, relu); the
-    Conv1d also runs channels-last maps (`nhwc`)."""
+    Conv1d also runs channels-last maps (`nhwc`), as im2col + GEMM with `gemm` where that pays."""
     layers, c_in = nn.ModuleList(), in_channels
     for c, k, s in zip(channels, kernels, strides, strict=True):
         # ReLU in place: a convolution's backward needs its input, not its output
-        layers.append(nn.Sequential(Conv1d(c_in, c, k, stride=s), nn.ReLU(inplace=True)))
+        layers.append(nn.Sequential(Conv1d(c_in, c, k, stride=s, gemm=gemm), nn.ReLU(inplace=True)))
         c_in = c
     return layers
 
@@ -57,7 +58,9 @@ class ConvNet(nn.Module):
                 f"ConvNet needs a window of at least {min_conv_window(kernels, strides)}, got {window}"
             )
         self.window, self.in_channels, self.out_channels = window, in_channels, out_channels
-        self.convs = conv_stack(in_channels, channels, kernels, strides)
+        # the GEMM path: these short strided maps (31 -> 7 steps at W = 100) are where oneDNN's AVX2
+        # kernels lose; the encoder-decoders' long stride-1 maps measured no gain (0.93-1.16x)
+        self.convs = conv_stack(in_channels, channels, kernels, strides, gemm=True)
         width = channels[-1] * conv_lengths(window, kernels, strides)[-1]
         self.head = nn.Sequential(Flatten(), *mlp(width, head, out_channels, dropout))
 

@@ -9,6 +9,8 @@ the plain nn modules.
 
 from __future__ import annotations
 
+import functools
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -46,13 +48,79 @@ class _FlattenKeepLayout(torch.autograd.Function):
             dy.reshape(ctx.shape))
 
 
+@functools.cache
+def im2col_convs_pay() -> bool:
+    """Whether the CNNs' convolutions train faster as an im2col and one GEMM than as oneDNN's kernels:
+    on a CPU whose widest vectors are AVX2. There (an AMD EPYC, Zen 3) the CNN steps ran 1.12-1.39x
+    faster with them; on an AVX-512 CPU (Intel) 0.91-0.97x, so oneDNN's stay."""
+    return torch.backends.cpu.get_cpu_capability() == "AVX2"
+
+
 class Conv1d(nn.Conv1d):
-    """nn.Conv1d that also takes a channels-last (B, C, 1, L) map, as a 2-D convolution of height 1."""
+    """nn.Conv1d that also takes a channels-last (B, C, 1, L) map, as a 2-D convolution of height 1.
+
+    gemm=True (the CNNs' small strided maps): on a CPU where it pays (`im2col_convs_pay`), an unpadded
+    map runs as an im2col and one GEMM, forward and backward (`_Im2colConv`); the same parameters."""
+
+    def __init__(self, *args, gemm: bool = False, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.gemm = gemm
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.dim() != 4:
             return super().forward(x)
+        if self.gemm and self._im2col_applies(x):
+            return _Im2colConv.apply(x, self.weight, self.bias, self.stride[0])
         return F.conv2d(x, self.weight.unsqueeze(2), self.bias, (1, self.stride[0]))
+
+    def _im2col_applies(self, x: torch.Tensor) -> bool:
+        # (autocast casts the plain op's inputs; the GEMM path is float32/64 only, like the one below)
+        return (x.device.type == "cpu" and x.dtype in (torch.float32, torch.float64)
+                and self.padding == (0,) and self.dilation == (1,) and self.groups == 1
+                and not torch.is_autocast_enabled("cpu") and im2col_convs_pay())
+
+
+class _Im2colConv(torch.autograd.Function):
+    """An unpadded Conv1d, stride s, on a channels-last (B, C, 1, L) map as one GEMM: row (b, t) of the
+    im2col holds x[b, t*s : t*s + k, :], the k taps' C channels in a row, which in channels-last memory
+    is one contiguous run (the copy reads whole rows), against the weight as (O, k*C). Backward: dW =
+    dy^T @ im2col, dx the overlap-add of dy @ W's k column blocks. Output and dx channels-last."""
+
+    @staticmethod
+    def forward(ctx, x, weight, bias, s):
+        b, c, _, length = x.shape
+        o, _, k = weight.shape
+        out_len = (length - k) // s + 1
+        rows = x.permute(0, 2, 3, 1).reshape(b, length, c)  # a view for a channels-last x
+        cols = rows.as_strided((b, out_len, k * c), (rows.stride(0), s * c, 1)).reshape(b * out_len, k * c)
+        w = weight.permute(0, 2, 1).reshape(o, k * c)
+        out = torch.empty((b, o, 1, out_len), dtype=x.dtype, memory_format=torch.channels_last)
+        flat = out.permute(0, 2, 3, 1).view(b * out_len, o)
+        if bias is None:
+            torch.mm(cols, w.t(), out=flat)
+        else:
+            torch.addmm(bias, cols, w.t(), out=flat)
+        ctx.save_for_backward(cols, w)
+        ctx.dims = (b, c, length, o, k, s, out_len, bias is not None)
+        return out
+
+    @staticmethod
+    def backward(ctx, dy):
+        cols, w = ctx.saved_tensors
+        b, c, length, o, k, s, out_len, has_bias = ctx.dims
+        dyl = dy.permute(0, 2, 3, 1).reshape(b * out_len, o)  # a view for a channels-last dy
+        dx = dw = db = None
+        if ctx.needs_input_grad[0]:
+            dcols = (dyl @ w).view(b, out_len, k, c)
+            rows = dy.new_zeros(b, length, c)
+            for j in range(k):  # tap j of output t read input row t*s + j
+                rows[:, j: j + s * (out_len - 1) + 1: s] += dcols[:, :, j]
+            dx = rows.view(b, 1, length, c).permute(0, 3, 1, 2)
+        if ctx.needs_input_grad[1]:
+            dw = (dyl.t() @ cols).view(o, k, c).transpose(1, 2).contiguous()
+        if has_bias and ctx.needs_input_grad[2]:
+            db = dyl.sum(0)
+        return dx, dw, db, None
 
 
 class ConvTranspose1d(nn.ConvTranspose1d):
