@@ -1,7 +1,7 @@
 """Training-step speed of the 14 models against the same process's SGEMM rate: one table.
 
     python bench/bench_models.py [--threads 1,2] [--reps 3] [--batch 256] [--window 100] [--quick]
-                                 [--device cpu|cuda] [--bf16]
+                                 [--device cpu|cuda] [--bf16] [--models cnn_shallow,cnn_deep]
 
 A training step is forward, backward and an SGD step, with an MSE loss, batch 256, W = 100 (the issue's
 protocol). GFLOP per step come from torch.utils.flop_counter.FlopCounterMode (matmuls and convolutions;
@@ -22,6 +22,7 @@ before and after each thread count, and the ratios are what to compare. --quick:
 repetitions, one thread (1 thread is the least disturbed by other processes), no step-by-step row.
 --bf16: every model once more under bf16 autocast (`<model> bf16` rows, in the same round-robin; on CPU
 what `trainer.cpu_amp` runs), and below the table each model's float32 step over its bf16 one.
+--models: only those rows (and the reference rows and ratios that need them), for re-measuring a family.
 """
 
 from __future__ import annotations
@@ -121,19 +122,21 @@ def sgemm_spread(seconds: list[float]) -> str:
     return line
 
 
-def rows(batch: int, window: int, device: torch.device, step_by_step: bool, bf16: bool = False) -> dict:
+def rows(batch: int, window: int, device: torch.device, step_by_step: bool, bf16: bool = False,
+         models: list[str] = MODELS) -> dict:
     torch.manual_seed(0)
     x = torch.randn(batch, 3, window, device=device)
-    steps = {key: training_step(build_model({"name": key}, window).to(device), x) for key in MODELS}
+    steps = {key: training_step(build_model({"name": key}, window).to(device), x) for key in models}
     if bf16:
-        for key in MODELS:
+        for key in models:
             steps[f"{key} bf16"] = training_step(build_model({"name": key}, window).to(device), x, True)
-    if step_by_step:
+    if step_by_step and "encdec_diag_birnn_skip" in models:
         ref = build_model({"name": "encdec_diag_birnn_skip", "diag_impl": "reference"}, window).to(device)
         steps["diag (step-by-step ref)"] = training_step(ref, x)
     for cell in ("rnn", "lstm"):
         for layers, depth in ((1, "shallow"), (2, "deep")):
-            steps[f"nn.{cell.upper()} {depth} alone"] = fused_alone(cell, layers, x)
+            if f"{cell}_{depth}" in models:
+                steps[f"nn.{cell.upper()} {depth} alone"] = fused_alone(cell, layers, x)
     a = torch.randn(SGEMM_N, SGEMM_N, device=device)
     b = torch.randn(SGEMM_N, SGEMM_N, device=device)
     steps["SGEMM 2048^3"] = lambda: torch.mm(a, b)
@@ -149,14 +152,19 @@ def main() -> None:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--quick", action="store_true", help="batch 64, 3 reps, 1 thread: a short run")
     ap.add_argument("--bf16", action="store_true", help="also every model under bf16 autocast")
+    ap.add_argument("--models", default=",".join(MODELS), help="comma-separated model keys (default: all 14)")
     args = ap.parse_args()
+    models = args.models.split(",")
+    unknown = sorted(set(models) - set(MODELS))
+    if unknown:
+        ap.error(f"unknown model key(s) {', '.join(unknown)}; known: {', '.join(MODELS)}")
     if args.quick:
         args.batch, args.reps, args.threads = 64, 3, "1"
     device = torch.device(args.device)
     # as training does (train/job.py, train/loop.py): denormals flushed, freed buffers kept in the heap
     torch.set_flush_denormal(True)
     reuse_freed_memory()
-    steps = rows(args.batch, args.window, device, step_by_step=not args.quick, bf16=args.bf16)
+    steps = rows(args.batch, args.window, device, step_by_step=not args.quick, bf16=args.bf16, models=models)
     flops = {name: flops_of(fn) for name, fn in steps.items()}
     threads = [int(t) for t in args.threads.split(",")]
     results = {}
@@ -187,25 +195,29 @@ def main() -> None:
         print(line)
     for n in threads:
         t, before, after, sgemm_seconds = results[n]
-        skip_rate = flops["encdec_skip"] / t["encdec_skip"]
-        diag = t["encdec_diag_birnn_skip"] / (flops["encdec_diag_birnn_skip"] / skip_rate)
         sgemm = flops["SGEMM 2048^3"] / t["SGEMM 2048^3"]
+        parts = []
+        if {"encdec_skip", "encdec_diag_birnn_skip"} <= set(models):
+            skip_rate = flops["encdec_skip"] / t["encdec_skip"]
+            diag = t["encdec_diag_birnn_skip"] / (flops["encdec_diag_birnn_skip"] / skip_rate)
+            parts.append(f"DiagBiRNN-Skip step / (its FLOPs at Skip's FLOP/s) = {diag:.2f} (target <= 1.1)")
         ratios = []
         for cell in ("rnn", "lstm"):
             for depth in ("shallow", "deep"):
                 model, fused = f"{cell}_{depth}", f"nn.{cell.upper()} {depth} alone"
+                if model not in models:
+                    continue
                 # the least the step can take: the fused kernel as measured plus the head's FLOPs (the
                 # model's beyond the kernel's) at SGEMM's rate
                 floor = (t[fused] + (flops[model] - flops[fused]) / sgemm) / t[fused]
                 ratios.append(f"{model} {t[model] / t[fused]:.2f}x (floor {floor:.2f}x)")
-        print(
-            f"{n} thread(s), load average {before:.1f} -> {after:.1f}: DiagBiRNN-Skip step / (its FLOPs at "
-            f"Skip's FLOP/s) = {diag:.2f} (target <= 1.1); model step / fused kernel alone: "
-            f"{', '.join(ratios)} (target <= 1.2; floor: the kernel plus the per-step head's FLOPs at "
-            f"SGEMM's rate); {sgemm_spread(sgemm_seconds)}"
-        )
+        if ratios:
+            parts.append(f"model step / fused kernel alone: {', '.join(ratios)} (target <= 1.2; floor: the "
+                         "kernel plus the per-step head's FLOPs at SGEMM's rate)")
+        parts.append(sgemm_spread(sgemm_seconds))
+        print(f"{n} thread(s), load average {before:.1f} -> {after:.1f}: {'; '.join(parts)}")
         if args.bf16:
-            ratio = ", ".join(f"{key} {t[key] / t[f'{key} bf16']:.2f}x" for key in MODELS)
+            ratio = ", ".join(f"{key} {t[key] / t[f'{key} bf16']:.2f}x" for key in models)
             print(f"{n} thread(s): float32 step / bf16 autocast step: {ratio}")
 
 
