@@ -407,7 +407,7 @@ def test_all_formats_figures_and_index(filled, built):
         assert table.title in index and f"({table.key}.tex)" in index and f"({table.key}.csv)" in index
     for key in drawn:
         assert f"]({key}.png)" in index and f"({key}.pdf)" in index
-    assert "Not drawn: no runs with SC-SMAPE pairs; run the `finetune` sweep" in index
+    assert "Not drawn: no runs yet; run the `finetune` sweep" in index
     for sweep, parent in filled.parents.items():
         assert f"| {sweep} | `{parent}` |" in index
     assert "| benchmarks | `{}` | FINISHED | 25 | 22 | 2 | 1 |".format(filled.parents["benchmarks"]) in index

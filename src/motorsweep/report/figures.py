@@ -99,8 +99,8 @@ def sc_smape(
         else:
             if runs:
                 res.notes.append(f"{group}, {target}: no run with {SC_SMAPE}.")
-    if not pairs:
-        res.missing = f"no runs with SC-SMAPE pairs; {hint}."
+    if not pairs:  # none of its runs yet (the usual case after the demo), or runs without the pairs
+        res.missing = f"{'no runs with SC-SMAPE pairs' if any(used.values()) else 'no runs yet'}; {hint}."
         return res
     groups = list(dict.fromkeys(g for g, _ in used))
     ran = [g for g in groups if any(g == p[0] for ps in pairs.values() for p in ps)]
