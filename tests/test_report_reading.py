@@ -75,3 +75,13 @@ def test_sc_smape_title_names_the_side_that_ran_and_index_reads_well(tmp_path):
     assert "<td>DiagBiRNN-Skip</td>" in page and re.search(r"<td class='n'>[\d.]+</td>", page)
     # the parent of a --sweep selection is read for its status, and the sweep is named
     assert f"<td>encdec</td><td>{store.parents['encdec']}</td><td>FINISHED</td>" in page
+
+
+def test_an_sc_smape_figure_says_whether_it_had_no_runs_or_runs_without_the_pairs(tmp_path):
+    store = Store(sqlite_store(tmp_path / "mlflow.db"))
+    for t in TARGETS:  # runs of the loss figure's model and window, logged without their SC-SMAPE pairs
+        store.run("encdec_diag_birnn_skip", 100, t, 0, sweep="encdec")
+    report = build_report(load_runs(store.uri), tmp_path / "rep")
+    missing = {f.key: f.missing for f in report.figures}
+    assert missing["fig_sc_smape_loss"].startswith("no runs with SC-SMAPE pairs; ")
+    assert missing["fig_sc_smape_finetune"].startswith("no runs yet; run the `finetune` sweep")
