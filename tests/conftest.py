@@ -4,9 +4,11 @@ subprocess (`run_cli`)."""
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import functools
 import os
+import shutil
 import sqlite3
 import subprocess
 import sys
@@ -57,7 +59,9 @@ def _migrated_template() -> Path:
     `tracking.configure` (MLflow's schema migrations take about 5 s per new file on 2 cores)."""
     from motorsweep import tracking
 
-    db = Path(tempfile.mkdtemp(prefix="motorsweep_store_template_")) / "mlflow.db"
+    folder = tempfile.mkdtemp(prefix="motorsweep_store_template_")
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    db = Path(folder) / "mlflow.db"
     tracking.configure(f"sqlite:///{db}")
     return db
 

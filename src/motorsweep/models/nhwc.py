@@ -51,7 +51,7 @@ class _FlattenKeepLayout(torch.autograd.Function):
 @functools.cache
 def im2col_convs_pay() -> bool:
     """Whether the CNNs' convolutions train faster as an im2col and one GEMM than as oneDNN's kernels:
-    on a CPU whose widest vectors are AVX2. There (an AMD EPYC, Zen 3) the CNN steps ran 1.12-1.39x
+    on a CPU whose widest vectors are AVX2. There (an AMD EPYC, Zen 3) the CNN steps ran 1.07-1.28x
     faster with them; on an AVX-512 CPU (Intel) 0.91-0.97x, so oneDNN's stay."""
     return torch.backends.cpu.get_cpu_capability() == "AVX2"
 
