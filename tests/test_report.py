@@ -155,7 +155,7 @@ def _npz(tmp: Path, name: str, **arrays) -> Path:
 def filled(tmp_path_factory) -> Store:
     """The scenario the fidelity tests read (see the module docstring); built once, read-only."""
     tmp_path = tmp_path_factory.mktemp("report_store")
-    s = Store(sqlite_store(tmp_path / 'mlflow.db'))
+    s = Store(sqlite_store(tmp_path / "mlflow.db"))
     art = tmp_path / "art"
     # An older duplicate of one configuration, with other numbers: the newer run must win.
     s.run(
@@ -330,7 +330,7 @@ def test_table3_per_target_and_loss(built):
 
 
 def test_table4_dashes_then_sensor_runs(tmp_path):
-    filled = Store(sqlite_store(tmp_path / 'mlflow.db'))
+    filled = Store(sqlite_store(tmp_path / "mlflow.db"))
     filled.run("encdec_diag_birnn_skip", 100, "i_d", 0, sweep="encdec")  # simulation only
     out = tmp_path / "rep"
     build_report(load_runs(filled.uri), out)
@@ -470,7 +470,7 @@ def test_cli_prints_what_it_wrote(filled, tmp_path, capsys):
 
 
 def _e2e(home: Path, tmp_path: Path, models: str) -> None:
-    store = sqlite_store(tmp_path / 'mlflow.db')
+    store = sqlite_store(tmp_path / "mlflow.db")
     run_cli(
         [
             "-m",

@@ -33,7 +33,7 @@ def with_steps(metrics: dict[str, float], val: float = 1000.0, test: float = 200
 
 @pytest.fixture
 def store(tmp_path) -> Store:
-    return Store(sqlite_store(tmp_path / 'mlflow.db'))
+    return Store(sqlite_store(tmp_path / "mlflow.db"))
 
 
 def test_table2_leaves_out_runs_scored_with_other_eval_settings_or_steps(store):

@@ -49,7 +49,7 @@ def sc_run(store: Store, tmp: Path, loss: str, target: str, sweep: str) -> str:
 
 
 def test_sc_smape_title_names_the_side_that_ran_and_index_reads_well(tmp_path):
-    store = Store(sqlite_store(tmp_path / 'mlflow.db'))
+    store = Store(sqlite_store(tmp_path / "mlflow.db"))
     for t in TARGETS:
         sc_run(store, tmp_path, "tv_mse", t, "encdec")
     out = tmp_path / "reports"

@@ -114,7 +114,7 @@ def test_a_damaged_dataset_found_later_is_one_line_exit_2(home, tmp_path):
 
 
 def test_a_failed_single_run_exits_non_zero(home, tmp_path):
-    store = sqlite_store(tmp_path / 'mlflow.db')
+    store = sqlite_store(tmp_path / "mlflow.db")
     args = ["model=ffnn_shallow", "window=20", "debug.nan_at_step=2", f"mlflow.tracking_uri={store}", *FAST]
     proc, _ = motorsweep(args, home)
     assert proc.returncode == 1, proc.stderr[-3000:]

@@ -433,7 +433,7 @@ def run_app(tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess:
 
 
 def test_real_hydra_multirun_gets_one_parent_and_child_runs(tmp_path):
-    store = sqlite_store(tmp_path / 'mlflow.db')
+    store = sqlite_store(tmp_path / "mlflow.db")
     sweep_dir = tmp_path / "sweep"
     proc = run_app(tmp_path, "x=1,2,3", f"tracking_uri={store}", f"hydra.sweep.dir={sweep_dir}")
     assert proc.returncode == 0, proc.stderr
@@ -456,7 +456,7 @@ def test_real_hydra_multirun_gets_one_parent_and_child_runs(tmp_path):
 @pytest.mark.slow
 def test_parallel_joblib_jobs_find_the_parent_the_callback_made(tmp_path):
     # loky workers start after the callback: they inherit MOTORSWEEP_PARENT_RUN_ID and a ready store.
-    store = sqlite_store(tmp_path / 'mlflow.db')
+    store = sqlite_store(tmp_path / "mlflow.db")
     sweep_dir = tmp_path / "sweep"
     proc = run_app(tmp_path, "x=1,2,3,4", f"tracking_uri={store}", f"hydra.sweep.dir={sweep_dir}",
                    "hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
@@ -470,7 +470,7 @@ def test_parallel_joblib_jobs_find_the_parent_the_callback_made(tmp_path):
 
 
 def test_real_hydra_multirun_with_a_raising_job_closes_parent_failed(tmp_path):
-    store = sqlite_store(tmp_path / 'mlflow.db')
+    store = sqlite_store(tmp_path / "mlflow.db")
     sweep_dir = tmp_path / "sweep"
     proc = run_app(tmp_path, "x=1,2", "fail_on=1", f"tracking_uri={store}", f"hydra.sweep.dir={sweep_dir}")
     assert proc.returncode == 1 and "failed on purpose" in proc.stderr  # Hydra re-raises after the batch
