@@ -166,12 +166,44 @@ def test_channels_last_cnn_matches_the_channel_major_modules(key, im2col, monkey
     assert len(taken) == (len(model.convs) if im2col else 0)
 
 
-def test_the_im2col_convolution_trains_float32_as_onednns(monkeypatch):
-    """The Deep CNN's float32 training step, batch 64: the same loss and gradients on both paths."""
+@pytest.mark.parametrize("weights_gemm", [False, True])
+@pytest.mark.parametrize("cfg", [{"name": "encdec_deep"}, {"name": "encdec_skip", "strides": [2, 1, 2, 1]}])
+def test_encoder_weight_gradients_as_one_gemm_match_the_channel_major_modules(cfg, weights_gemm, monkeypatch):
+    """The encoders' convolutions with the weight gradient as one GEMM (which a CPU with AVX2 at most
+    takes) or all oneDNN's, against the plain channel-major modules in float64: output, dx, every
+    parameter's gradient; strided layers too."""
+    from motorsweep.models import build_model, nhwc
+
+    monkeypatch.setattr(nhwc, "im2col_convs_pay", lambda: weights_gemm)
+    taken = []
+    real = nhwc._ConvGemmWeightGrad.apply
+    monkeypatch.setattr(nhwc._ConvGemmWeightGrad, "apply", lambda *a: taken.append(1) or real(*a))
+    torch.manual_seed(3)
+    model = build_model(cfg, 100, out_channels=3).double()
+    x = torch.randn(3, 3, 100, dtype=torch.float64, requires_grad=True)
+    seed = torch.randn(3, 3, 100, dtype=torch.float64)
+    results = []
+    for forward in (model.forward, lambda x: channel_major_forward(model, x)):
+        model.zero_grad(set_to_none=True)
+        x.grad = None
+        out = forward(x)
+        out.backward(seed)
+        results.append([("out", out.detach()), ("dx", x.grad.clone())]
+                       + [(n, p.grad.clone()) for n, p in model.named_parameters()])
+    for (name, a), (_, r) in zip(*results, strict=True):
+        torch.testing.assert_close(a, r, rtol=1e-9, atol=1e-11, msg=name)
+    wide = sum(layer[0].in_channels >= 32 for layer in model.encoder)  # the 3-channel input layer: oneDNN's
+    assert len(taken) == (wide if weights_gemm else 0) and wide == len(model.encoder) - 1
+
+
+@pytest.mark.parametrize("key", ["cnn_deep", "encdec_deep"])
+def test_the_gemm_convolutions_train_float32_as_onednns(key, monkeypatch):
+    """A float32 training step, batch 64: the same loss and gradients with the GEMM paths as with
+    oneDNN's kernels alone, the gradients contiguous."""
     from motorsweep.models import build_model, nhwc
 
     torch.manual_seed(2)
-    model = build_model({"name": "cnn_deep"}, 100, out_channels=1)
+    model = build_model({"name": key}, 100, out_channels=1)
     x = torch.randn(64, 3, 100)
     grads = []
     for im2col in (False, True):

@@ -21,9 +21,10 @@ def conv_lengths(window: int, kernels: Sequence[int], strides: Sequence[int]) ->
 
 
 def conv_stack(in_channels: int, channels: Sequence[int], kernels: Sequence[int], strides: Sequence[int],
-               gemm: bool = False):
+               gemm: str = "none"):
     """Conv1d + ReLU per layer (no padding), as an nn.ModuleList of nn.Sequential(conv, relu); the
-    Conv1d also runs channels-last maps (`nhwc`), as im2col + GEMM with `gemm` where that pays."""
+    Conv1d also runs channels-last maps (`nhwc`), with `gemm` GEMMs in place of oneDNN's kernels where
+    those pay (`nhwc.Conv1d`)."""
     layers, c_in = nn.ModuleList(), in_channels
     for c, k, s in zip(channels, kernels, strides, strict=True):
         # ReLU in place: a convolution's backward needs its input, not its output
@@ -60,7 +61,7 @@ class ConvNet(nn.Module):
         self.window, self.in_channels, self.out_channels = window, in_channels, out_channels
         # the GEMM path: these short strided maps (31 -> 7 steps at W = 100) are where oneDNN's AVX2
         # kernels lose; the encoder-decoders' long stride-1 maps measured no gain (0.93-1.16x)
-        self.convs = conv_stack(in_channels, channels, kernels, strides, gemm=True)
+        self.convs = conv_stack(in_channels, channels, kernels, strides, gemm="full")
         width = channels[-1] * conv_lengths(window, kernels, strides)[-1]
         self.head = nn.Sequential(Flatten(), *mlp(width, head, out_channels, dropout))
 

@@ -85,7 +85,7 @@ class EncoderDecoder(nn.Module):
         n = len(channels)
         lengths = conv_lengths(window, kernels, strides)
 
-        self.encoder = conv_stack(in_channels, channels, kernels, strides)
+        self.encoder = conv_stack(in_channels, channels, kernels, strides, gemm="weights")
 
         # what each level adds to its decoder layer's input, in channels
         if skip == "recurrent":

@@ -59,49 +59,66 @@ def im2col_convs_pay() -> bool:
 class Conv1d(nn.Conv1d):
     """nn.Conv1d that also takes a channels-last (B, C, 1, L) map, as a 2-D convolution of height 1.
 
-    gemm=True (the CNNs' small strided maps): on a CPU where it pays (`im2col_convs_pay`), an unpadded
-    map runs as an im2col and one GEMM, forward and backward (`_Im2colConv`); the same parameters."""
+    `gemm`, on a CPU where it pays (`im2col_convs_pay`), for an unpadded map:
+    * "full" (the CNNs' small strided maps): forward and backward as an im2col and one GEMM each
+      (`_Im2colConv`);
+    * "weights" (the encoder-decoders' encoders): oneDNN's forward and input gradient, the weight
+      gradient as one GEMM (`_ConvGemmWeightGrad`), for layers of 32 input channels or more;
+    * "none": oneDNN's kernels. The same parameters on every path."""
 
-    def __init__(self, *args, gemm: bool = False, **kwargs):
+    GEMMS = ("none", "full", "weights")
+
+    def __init__(self, *args, gemm: str = "none", **kwargs):
         super().__init__(*args, **kwargs)
+        if gemm not in self.GEMMS:
+            raise ValueError(f"gemm must be one of {self.GEMMS}, got {gemm!r}")
         self.gemm = gemm
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.dim() != 4:
             return super().forward(x)
-        if self.gemm and self._im2col_applies(x):
+        if self.gemm == "full" and self._gemm_applies(x):
             return _Im2colConv.apply(x, self.weight, self.bias, self.stride[0])
+        if self.gemm == "weights" and self.in_channels >= 32 and self._gemm_applies(x):
+            return _ConvGemmWeightGrad.apply(x, self.weight, self.bias, self.stride[0])
         return F.conv2d(x, self.weight.unsqueeze(2), self.bias, (1, self.stride[0]))
 
-    def _im2col_applies(self, x: torch.Tensor) -> bool:
-        # (autocast casts the plain op's inputs; the GEMM path is float32/64 only, like the one below)
+    def _gemm_applies(self, x: torch.Tensor) -> bool:
+        # (autocast casts the plain op's inputs; the GEMM paths are float32/64 only, like the one below)
         return (x.device.type == "cpu" and x.dtype in (torch.float32, torch.float64)
                 and self.padding == (0,) and self.dilation == (1,) and self.groups == 1
                 and not torch.is_autocast_enabled("cpu") and im2col_convs_pay())
 
 
+def _im2col(x: torch.Tensor, k: int, s: int) -> torch.Tensor:
+    """(B * L_out, k * C): row (b, t) holds x[b, t*s : t*s + k, :] of a channels-last (B, C, 1, L) map,
+    the k taps' C channels in a row, which in channels-last memory is one contiguous run (the copy
+    reads whole rows)."""
+    b, c, _, length = x.shape
+    out_len = (length - k) // s + 1
+    rows = x.permute(0, 2, 3, 1).reshape(b, length, c)  # a view for a channels-last x
+    return rows.as_strided((b, out_len, k * c), (rows.stride(0), s * c, 1)).reshape(b * out_len, k * c)
+
+
 class _Im2colConv(torch.autograd.Function):
-    """An unpadded Conv1d, stride s, on a channels-last (B, C, 1, L) map as one GEMM: row (b, t) of the
-    im2col holds x[b, t*s : t*s + k, :], the k taps' C channels in a row, which in channels-last memory
-    is one contiguous run (the copy reads whole rows), against the weight as (O, k*C). Backward: dW =
-    dy^T @ im2col, dx the overlap-add of dy @ W's k column blocks. Output and dx channels-last."""
+    """An unpadded Conv1d, stride s, on a channels-last (B, C, 1, L) map as one GEMM of its im2col
+    (`_im2col`) against the weight as (O, k*C). Backward: dW = dy^T @ im2col, dx the overlap-add of
+    dy @ W's k column blocks. Output and dx channels-last."""
 
     @staticmethod
     def forward(ctx, x, weight, bias, s):
         b, c, _, length = x.shape
         o, _, k = weight.shape
-        out_len = (length - k) // s + 1
-        rows = x.permute(0, 2, 3, 1).reshape(b, length, c)  # a view for a channels-last x
-        cols = rows.as_strided((b, out_len, k * c), (rows.stride(0), s * c, 1)).reshape(b * out_len, k * c)
+        cols = _im2col(x, k, s)
         w = weight.permute(0, 2, 1).reshape(o, k * c)
-        out = torch.empty((b, o, 1, out_len), dtype=x.dtype, memory_format=torch.channels_last)
-        flat = out.permute(0, 2, 3, 1).view(b * out_len, o)
+        out = torch.empty((b, o, 1, cols.shape[0] // b), dtype=x.dtype, memory_format=torch.channels_last)
+        flat = out.permute(0, 2, 3, 1).view(cols.shape[0], o)
         if bias is None:
             torch.mm(cols, w.t(), out=flat)
         else:
             torch.addmm(bias, cols, w.t(), out=flat)
         ctx.save_for_backward(cols, w)
-        ctx.dims = (b, c, length, o, k, s, out_len, bias is not None)
+        ctx.dims = (b, c, length, o, k, s, cols.shape[0] // b, bias is not None)
         return out
 
     @staticmethod
@@ -118,6 +135,40 @@ class _Im2colConv(torch.autograd.Function):
             dx = rows.view(b, 1, length, c).permute(0, 3, 1, 2)
         if ctx.needs_input_grad[1]:
             dw = (dyl.t() @ cols).view(o, k, c).transpose(1, 2).contiguous()
+        if has_bias and ctx.needs_input_grad[2]:
+            db = dyl.sum(0)
+        return dx, dw, db, None
+
+
+class _ConvGemmWeightGrad(torch.autograd.Function):
+    """An unpadded Conv1d, stride s, on a channels-last (B, C, 1, L) map: oneDNN's forward and input
+    gradient, the weight gradient as one GEMM, dy^T (O, B*L_out) @ im2col(x) (B*L_out, k*C), the im2col
+    made in the backward (the forward saves only x, as oneDNN's does). On the AMD EPYC (AVX2), batch
+    256, W = 100, the encoder layers 32 -> 64 (k 7) to 256 -> 512 (k 3) trained 1.05-1.30x faster than
+    with oneDNN's backward-weights kernel (1 and 2 threads); the 3 -> 32 (k 10) input layer 0.88-0.91x,
+    so it keeps oneDNN's. dx and dW both as GEMMs (no oneDNN backward) measured 0.69-1.16x."""
+
+    @staticmethod
+    def forward(ctx, x, weight, bias, s):
+        ctx.save_for_backward(x, weight)
+        ctx.dims = (s, bias is not None)
+        return F.conv2d(x, weight.unsqueeze(2), bias, (1, s))
+
+    @staticmethod
+    def backward(ctx, dy):
+        x, weight = ctx.saved_tensors
+        s, has_bias = ctx.dims
+        o, c, k = weight.shape
+        dy = dy.contiguous(memory_format=torch.channels_last)
+        dyl = dy.permute(0, 2, 3, 1).reshape(-1, o)  # (B*L_out, O), a view
+        dx = dw = db = None
+        if ctx.needs_input_grad[0]:
+            one, zero = [1, 1], [0, 0]
+            dx = torch.ops.aten.convolution_backward(
+                dy, x, weight.unsqueeze(2), None, [1, s], zero, one, False, zero, 1, [True, False, False]
+            )[0]
+        if ctx.needs_input_grad[1]:
+            dw = (dyl.t() @ _im2col(x, k, s)).view(o, k, c).transpose(1, 2).contiguous()
         if has_bias and ctx.needs_input_grad[2]:
             db = dyl.sum(0)
         return dx, dw, db, None
