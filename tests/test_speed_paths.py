@@ -216,16 +216,19 @@ def test_the_gemm_convolutions_train_float32_as_onednns(key, monkeypatch):
         torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
 @pytest.mark.parametrize("bidirectional", [False, True])
 @pytest.mark.parametrize("length", [1, 2, 23])
-def test_cpu_tanh_rnn_matches_nn_rnn(bidirectional, length):
+def test_cpu_tanh_rnn_matches_nn_rnn(bidirectional, length, dtype):
+    # float32 takes the vectorised tanh (a few ulps from torch's), float64 torch's own
     from motorsweep.models import elman
 
     torch.manual_seed(length)
-    rnn = torch.nn.RNN(12, 12, batch_first=True, bidirectional=bidirectional).double()
-    x = torch.randn(5, length, 12, dtype=torch.float64, requires_grad=True)
+    rnn = torch.nn.RNN(12, 12, batch_first=True, bidirectional=bidirectional).to(dtype)
+    x = torch.randn(5, length, 12, dtype=dtype, requires_grad=True)
     assert elman.supported(rnn, x)
-    seed = torch.randn(5, length, 24 if bidirectional else 12, dtype=torch.float64)
+    seed = torch.randn(5, length, 24 if bidirectional else 12, dtype=dtype)
+    tol = dict(rtol=1e-10, atol=1e-12) if dtype == torch.float64 else dict(rtol=1e-5, atol=2e-6)
     results = []
     for forward in (lambda: rnn(x)[0], lambda: elman.tanh_rnn(rnn, x)):
         rnn.zero_grad(set_to_none=True)
@@ -234,7 +237,20 @@ def test_cpu_tanh_rnn_matches_nn_rnn(bidirectional, length):
         out.backward(seed)
         results.append([out.detach(), x.grad.clone()] + [p.grad.clone() for p in rnn.parameters()])
     for a, r in zip(*results, strict=True):
-        torch.testing.assert_close(a, r, rtol=1e-10, atol=1e-12)
+        torch.testing.assert_close(a, r, **tol)
+
+
+def test_the_vectorised_float32_tanh_is_within_a_few_ulps_of_float64s():
+    from motorsweep.models.diag_kernels import tanh32_
+
+    tiny = torch.logspace(-30, 0, 2001)
+    x = torch.cat([torch.linspace(-12, 12, 200_002), tiny, -tiny, torch.tensor([0.0, -0.0])]).reshape(-1, 6)
+    out = x.clone()
+    tanh32_(out.numpy())
+    ref = torch.tanh(x.double())
+    err = (out.double() - ref).abs()
+    assert err.max() < 4e-7 and (err / ref.abs().clamp_min(1e-38)).max() < 4e-7  # tiny arguments too
+    assert torch.equal(out[x == 0], x[x == 0]) and out.abs().max() <= 1
 
 
 def test_rnn_skip_gives_the_same_through_nn_rnn_as_on_cpus_fast_path(monkeypatch):

@@ -10,6 +10,7 @@ SIMD code; the time loop itself stays sequential.
 float32 uses `tanh32`, a rational approximation that vectorises (libm's tanhf is a scalar call, ~10x
 slower here without Intel's SVML); its largest error is 4e-7 absolute over the whole real line (a few
 float32 ulps; torch.tanh is within one). float64 (gradcheck) uses math.tanh, exact to double precision.
+`tanh32_`, the same rational form in place over an array, is the RNN skips' float32 tanh (`elman`).
 The backward is the reverse-time recurrence dz_t = (dh_t + u * dz_{t+1}) * (1 - h_t^2) on the saved
 outputs; per-row partial sums of dw, du, db come back as (B, 2, C) and the caller sums them over B.
 fastmath stays off: the same inputs give the same bits on every run and thread count.
@@ -35,10 +36,9 @@ def set_threads(n: int) -> None:
 
 
 @numba.njit(cache=True, inline="always")
-def tanh32(v):
-    """float32 tanh as a 13/6 rational function (Eigen's fast float tanh); max abs error 4e-7."""
+def _rational(x):
+    """The 13/6 rational form of tanh on x already clamped to [-_HI, _HI] (Eigen's fast float tanh)."""
     f = np.float32
-    x = min(max(v, -_HI), _HI)
     x2 = x * x
     p = x2 * f(-2.76076847742355e-16) + f(2.00018790482477e-13)
     p = x2 * p + f(-8.60467152213735e-11)
@@ -50,7 +50,28 @@ def tanh32(v):
     q = x2 * f(1.19825839466702e-06) + f(1.18534705686654e-04)
     q = x2 * q + f(2.26843463243900e-03)
     q = x2 * q + f(4.89352518554385e-03)
-    return v if abs(v) < _TINY else p / q
+    return p / q
+
+
+@numba.njit(cache=True, inline="always")
+def tanh32(v):
+    """float32 tanh as a 13/6 rational function (Eigen's fast float tanh); max abs error 4e-7."""
+    x = min(max(v, -_HI), _HI)
+    return v if abs(v) < _TINY else _rational(x)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def tanh32_(a):
+    """In place over a C-contiguous float32 array: the rational form with the clamp as selects, no
+    small-argument branch and numpy's error model (no zero-division check; the `prange` kernels have it
+    already), so the loop vectorises (any of the three kept it scalar, 2-6x slower; torch.tanh_ on CPU
+    took 4.5x as long for a 256 x 256 block, 1 thread). Error against float64
+    tanh: 3.6e-7 absolute and relative over the whole line, small arguments included (torch's 3e-8)."""
+    flat = a.reshape(a.size)
+    for i in range(flat.size):
+        v = flat[i]
+        x = v if v < _HI else _HI
+        flat[i] = _rational(x if x > -_HI else -_HI)
 
 
 def tanh(v):

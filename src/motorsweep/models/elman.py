@@ -7,7 +7,9 @@ and accumulations to every step. Here only the recurrence is sequential, two ops
     backward  dz_t = (dh_t + dz_{t+1} W_hh) * (1 - h_t^2)
 
 and the weight and input gradients are one GEMM each over all steps. Time-major inside, so a step is
-one contiguous (B, H) block. Same parameters and result as the module (tested against it).
+one contiguous (B, H) block. In float32 the tanh is `diag_kernels.tanh32_` (torch's CPU tanh_ took 4.4
+ns an element here, 4.6x longer); its error, 3.6e-7 against float64 tanh, is a few float32 ulps. Same
+parameters and result as the module, to that error (tested against it).
 """
 
 from __future__ import annotations
@@ -15,6 +17,16 @@ from __future__ import annotations
 import torch
 from torch import nn
 from torch.autograd.function import once_differentiable
+
+from .diag_kernels import tanh32_
+
+
+def _tanh_(block: torch.Tensor) -> torch.Tensor:
+    """tanh in place on a contiguous CPU block: the vectorised float32 kernel, else torch's."""
+    if block.dtype != torch.float32:
+        return block.tanh_()
+    tanh32_(block.numpy())
+    return block
 
 
 class _TanhRNN(torch.autograd.Function):
@@ -29,7 +41,7 @@ class _TanhRNN(torch.autograd.Function):
         for t in order:  # h_t overwrites z_t in place
             if prev is not None:
                 torch.addmm(z[t], prev, w_t, out=z[t])  # (not addmm_, which FLOP counters miss)
-            prev = z[t].tanh_()
+            prev = _tanh_(z[t])
         ctx.save_for_backward(x, w_ih, w_hh, z)
         ctx.reverse = reverse
         return z
