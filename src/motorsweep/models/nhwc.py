@@ -144,9 +144,9 @@ class _ConvGemmWeightGrad(torch.autograd.Function):
     """An unpadded Conv1d, stride s, on a channels-last (B, C, 1, L) map: oneDNN's forward and input
     gradient, the weight gradient as one GEMM, dy^T (O, B*L_out) @ im2col(x) (B*L_out, k*C), the im2col
     made in the backward (the forward saves only x, as oneDNN's does). On the AMD EPYC (AVX2), batch
-    256, W = 100, the encoder layers 32 -> 64 (k 7) to 256 -> 512 (k 3) trained 1.05-1.30x faster than
+    256, W = 100, the encoder layers 32 -> 64 (k 7) to 256 -> 512 (k 3) trained 1.05-1.32x faster than
     with oneDNN's backward-weights kernel (1 and 2 threads); the 3 -> 32 (k 10) input layer 0.88-0.91x,
-    so it keeps oneDNN's. dx and dW both as GEMMs (no oneDNN backward) measured 0.69-1.16x."""
+    so it keeps oneDNN's. dx and dW both as GEMMs (no oneDNN backward) measured 0.69-1.20x."""
 
     @staticmethod
     def forward(ctx, x, weight, bias, s):
