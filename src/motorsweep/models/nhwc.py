@@ -50,9 +50,10 @@ class _FlattenKeepLayout(torch.autograd.Function):
 
 @functools.cache
 def im2col_convs_pay() -> bool:
-    """Whether the CNNs' convolutions train faster as an im2col and one GEMM than as oneDNN's kernels:
-    on a CPU whose widest vectors are AVX2. There (an AMD EPYC, Zen 3) the CNN steps ran 1.07-1.28x
-    faster with them; on an AVX-512 CPU (Intel) 0.91-0.97x, so oneDNN's stay."""
+    """Whether `Conv1d`'s GEMM paths train faster than oneDNN's kernels: on a CPU whose widest vectors
+    are AVX2. There (an AMD EPYC, Zen 3) the CNN steps ran 1.07-1.28x faster with them and the
+    encoder-decoders' 1.03-1.21x; on an AVX-512 CPU (Intel) the CNNs' 0.91-0.97x, so oneDNN's stay
+    there (the encoders' weight-gradient path was not measured on it)."""
     return torch.backends.cpu.get_cpu_capability() == "AVX2"
 
 
@@ -110,15 +111,16 @@ class _Im2colConv(torch.autograd.Function):
         b, c, _, length = x.shape
         o, _, k = weight.shape
         cols = _im2col(x, k, s)
+        out_len = cols.shape[0] // b
         w = weight.permute(0, 2, 1).reshape(o, k * c)
-        out = torch.empty((b, o, 1, cols.shape[0] // b), dtype=x.dtype, memory_format=torch.channels_last)
-        flat = out.permute(0, 2, 3, 1).view(cols.shape[0], o)
+        out = torch.empty((b, o, 1, out_len), dtype=x.dtype, memory_format=torch.channels_last)
+        flat = out.permute(0, 2, 3, 1).view(b * out_len, o)
         if bias is None:
             torch.mm(cols, w.t(), out=flat)
         else:
             torch.addmm(bias, cols, w.t(), out=flat)
         ctx.save_for_backward(cols, w)
-        ctx.dims = (b, c, length, o, k, s, cols.shape[0] // b, bias is not None)
+        ctx.dims = (b, c, length, o, k, s, out_len, bias is not None)
         return out
 
     @staticmethod
