@@ -64,7 +64,7 @@ def tanh32(v):
 def tanh32_(a):
     """In place over a C-contiguous float32 array: the rational form with the clamp as selects, no
     small-argument branch and numpy's error model (no zero-division check; the `prange` kernels have it
-    already), so the loop vectorises (any of the three kept it scalar, 2-6x slower; torch.tanh_ on CPU
+    already), so the loop vectorises (any of the three kept it scalar, 2-7x slower; torch.tanh_ on CPU
     took 4.5x as long for a 256 x 256 block, 1 thread). Error against float64
     tanh: 3.6e-7 absolute and relative over the whole line, small arguments included (torch's 3e-8)."""
     flat = a.reshape(a.size)
