@@ -60,7 +60,8 @@ class ConvNet(nn.Module):
             )
         self.window, self.in_channels, self.out_channels = window, in_channels, out_channels
         # the GEMM path: these short strided maps (31 -> 7 steps at W = 100) are where oneDNN's AVX2
-        # kernels lose; the encoder-decoders' long stride-1 maps measured no gain (0.93-1.16x)
+        # kernels lose; the encoder-decoders' long stride-1 maps gained nothing from it (0.93-1.16x) and take
+        # only the GEMM weight gradient (`nhwc.Conv1d`, gemm="weights")
         self.convs = conv_stack(in_channels, channels, kernels, strides, gemm="full")
         width = channels[-1] * conv_lengths(window, kernels, strides)[-1]
         self.head = nn.Sequential(Flatten(), *mlp(width, head, out_channels, dropout))
