@@ -426,8 +426,8 @@ def test_device_and_precision_are_tags_and_part_of_the_identity(home, store):
 
 
 def test_cpu_bf16_is_asked_for_and_is_its_own_identity(home, store):
+    from motorsweep.models.isa import cpu_bf16_native
     from motorsweep.train.job import run_job
-    from motorsweep.train.loop import cpu_bf16_native
 
     base = ["model=encdec_shallow", "window=30", f"mlflow.tracking_uri={store}", *FAST]
     fp32, bf16 = compose_run(base), compose_run([*base, "trainer.cpu_amp=true"])

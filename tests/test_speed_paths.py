@@ -219,25 +219,66 @@ def test_the_gemm_convolutions_train_float32_as_onednns(key, monkeypatch):
 @pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
 @pytest.mark.parametrize("bidirectional", [False, True])
 @pytest.mark.parametrize("length", [1, 2, 23])
-def test_cpu_tanh_rnn_matches_nn_rnn(bidirectional, length, dtype):
-    # float32 takes the vectorised tanh (a few ulps from torch's), float64 torch's own
+@pytest.mark.parametrize(("nonlinearity", "layers"), [("tanh", 1), ("relu", 1), ("relu", 2), ("tanh", 2)])
+def test_cpu_elman_rnn_matches_nn_rnn(nonlinearity, layers, bidirectional, length, dtype):
+    # float32 tanh takes the vectorised kernel (a few ulps from torch's), float64 torch's own
     from motorsweep.models import elman
 
     torch.manual_seed(length)
-    rnn = torch.nn.RNN(12, 12, batch_first=True, bidirectional=bidirectional).to(dtype)
+    rnn = torch.nn.RNN(12, 12, layers, nonlinearity, batch_first=True, bidirectional=bidirectional).to(dtype)
     x = torch.randn(5, length, 12, dtype=dtype, requires_grad=True)
     assert elman.supported(rnn, x)
     seed = torch.randn(5, length, 24 if bidirectional else 12, dtype=dtype)
     tol = dict(rtol=1e-10, atol=1e-12) if dtype == torch.float64 else dict(rtol=1e-5, atol=2e-6)
     results = []
-    for forward in (lambda: rnn(x)[0], lambda: elman.tanh_rnn(rnn, x)):
+    for forward in (lambda: rnn(x)[0], lambda: elman.batch_major(rnn, x), lambda: elman.time_major(rnn, x)):
         rnn.zero_grad(set_to_none=True)
         x.grad = None
         out = forward()
         out.backward(seed)
         results.append([out.detach(), x.grad.clone()] + [p.grad.clone() for p in rnn.parameters()])
+    plain, batch_major, time_major = results
+    assert batch_major[0].is_contiguous()
+    if length > 1:  # time-major memory under the batch-first view, as nn.RNN's CPU output
+        assert time_major[0].stride() == plain[0].stride() == (seed.shape[2], 5 * seed.shape[2], 1)
+    for fast in (batch_major, time_major):
+        for a, r in zip(plain, fast, strict=True):
+            torch.testing.assert_close(a, r, **tol)
+
+
+def test_elman_keeps_nn_rnn_where_it_does_not_apply():
+    from motorsweep.models import elman
+
+    x = torch.randn(2, 5, 4)
+    assert not elman.supported(torch.nn.RNN(4, 4, 2, batch_first=True, dropout=0.5), x)  # training
+    assert elman.supported(torch.nn.RNN(4, 4, 2, batch_first=True, dropout=0.5).eval(), x)
+    assert not elman.supported(torch.nn.RNN(4, 4, batch_first=True, bias=False), x)
+    assert not elman.supported(torch.nn.RNN(4, 4), x)  # time-major input
+    assert not elman.supported(torch.nn.LSTM(4, 4, batch_first=True), x)
+    with elman.plain():
+        assert not elman.supported(torch.nn.RNN(4, 4, batch_first=True), x)
+
+
+@pytest.mark.parametrize("key", ["rnn_shallow", "rnn_deep"])
+def test_rnn_models_give_the_same_through_nn_rnn_as_through_elman(key, monkeypatch):
+    # the benchmarks' ReLU RNNs take `elman` on CPUs where it pays; nn.RNN elsewhere and on CUDA
+    from motorsweep.models import build_model, elman, recurrent
+
+    torch.manual_seed(0)
+    model = build_model({"name": key}, 31, out_channels=3).double()
+    x = torch.randn(4, 3, 31, dtype=torch.float64)
+    calls = []
+    monkeypatch.setattr(elman, "time_major", lambda *a, f=elman.time_major: calls.append(1) or f(*a))
+    results = []
+    for fast in (True, False):
+        monkeypatch.setattr(recurrent, "small_rnns_pay", lambda fast=fast: fast)
+        model.zero_grad(set_to_none=True)
+        out = model(x)
+        out.square().sum().backward()
+        results.append([out.detach()] + [p.grad.clone() for p in model.parameters()])
+    assert len(calls) == 1
     for a, r in zip(*results, strict=True):
-        torch.testing.assert_close(a, r, **tol)
+        torch.testing.assert_close(a, r, rtol=1e-9, atol=1e-11)
 
 
 def test_the_vectorised_float32_tanh_is_within_a_few_ulps_of_float64s():
@@ -385,19 +426,23 @@ def test_step_heads_fused_backward_matches_autograds(key, out_channels):
         torch.testing.assert_close(a, r, rtol=1e-10, atol=1e-12)
 
 
-@pytest.mark.parametrize("onednn", [True, False])
+@pytest.mark.parametrize("onednn", ["conv+conv-backward", "conv", "none"])
 @pytest.mark.parametrize("layout", ["time-major", "batch-major"])
 def test_step_heads_float32_path_matches_the_plain_modules(layout, onednn, monkeypatch):
     """float32 runs the first Linear and its ReLU as oneDNN's fused 1x1 convolution over the rows where
-    they lie (the RNN's time-major output, or a contiguous one), or as F.linear where a build lacks it:
-    the same function to float32 round-off, forward and gradients, with the output and the input
-    gradient in the layouts the model hands on."""
+    they lie (the RNN's time-major output, or a contiguous one), and its backward as that convolution's
+    where it pays, or as F.linear and GEMMs where a build lacks it: the same function to float32
+    round-off, forward and gradients, with the output and the input gradient in the layouts the model
+    hands on."""
     from motorsweep.models import step_head
 
-    if onednn and not step_head._CONV_RELU:
+    if onednn != "none" and not step_head._CONV_RELU:
         pytest.skip("this torch build has no oneDNN fused convolution")
-    if not onednn:
+    if onednn == "none":
         monkeypatch.setattr(step_head, "_CONV_RELU", None)
+    asked = []
+    conv_backward = onednn == "conv+conv-backward"
+    monkeypatch.setattr(step_head, "conv_backward_pays", lambda: asked.append(1) or conv_backward)
 
     torch.manual_seed(0)
     head = torch.nn.Sequential(torch.nn.Linear(32, 256), torch.nn.ReLU(inplace=True), torch.nn.Linear(256, 3))
@@ -414,6 +459,7 @@ def test_step_heads_float32_path_matches_the_plain_modules(layout, onednn, monke
             out.backward(seed)
         assert out.shape == (5, 23, 3)
         results.append([out.detach(), h.grad.clone()] + [p.grad.clone() for p in head.parameters()])
+    assert asked == ([1] if onednn != "none" else [])  # the fast backward asked, on the oneDNN path only
     for a, r in zip(*results, strict=True):
         torch.testing.assert_close(a, r, rtol=1e-5, atol=1e-5)
 
@@ -462,7 +508,7 @@ def test_cpu_fast_paths_run_under_autocast(key):
 def test_cpu_bf16_training_repeats_bit_for_bit(key):
     """trainer.cpu_amp: the same seed gives the same weights under CPU bf16 autocast, as in float32."""
     from motorsweep.models import build_model, min_window
-    from motorsweep.train.loop import cpu_bf16_native
+    from motorsweep.models.isa import cpu_bf16_native
 
     if not cpu_bf16_native():
         pytest.skip("this CPU has no bf16 in hardware")

@@ -42,7 +42,7 @@ class RNNSkip(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = x.transpose(1, 2)
         if elman.supported(self.rnn, x):  # CPU: fewer ops per time step (`elman`)
-            return elman.tanh_rnn(self.rnn, x).transpose(1, 2)
+            return elman.batch_major(self.rnn, x).transpose(1, 2)
         # nn.RNN's output may be time-major viewed batch-first: made batch-major, it is channels last
         # again, so the concatenation and the next convolution stay channels last
         return self.rnn(x)[0].contiguous().transpose(1, 2)

@@ -15,6 +15,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from .isa import cpu_avx2_widest
+
 
 def to_nhwc(x: torch.Tensor) -> torch.Tensor:
     """(B, C, L) -> a channels-last (B, C, 1, L) map."""
@@ -54,7 +56,7 @@ def im2col_convs_pay() -> bool:
     are AVX2. There (an AMD EPYC, Zen 3) the CNN steps ran 1.07-1.28x faster with them and the
     encoder-decoders' 1.03-1.21x; on an AVX-512 CPU (Intel) the CNNs' 0.91-0.97x, so oneDNN's stay
     there (the encoders' weight-gradient path was not measured on it)."""
-    return torch.backends.cpu.get_cpu_capability() == "AVX2"
+    return cpu_avx2_widest()
 
 
 class Conv1d(nn.Conv1d):

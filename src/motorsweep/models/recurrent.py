@@ -7,12 +7,14 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from . import elman
+from .isa import cpu_avx2_widest, cpu_bf16_native
 from .step_head import step_head
 
 
-def cpu_bf16_native() -> bool:
-    """Whether this CPU computes bf16 in hardware (AVX512-BF16 or AMX), so bf16 autocast pays there."""
-    return torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
+def small_rnns_pay() -> bool:
+    """Whether the benchmarks' small ReLU RNNs train faster on `elman`'s path than in nn.RNN's: AVX2 CPU."""
+    return cpu_avx2_widest()
 
 
 class RecurrentNet(nn.Module):
@@ -53,15 +55,19 @@ class RecurrentNet(nn.Module):
         layers.append(nn.Linear(width, out_channels))
         self.head = nn.Sequential(*layers)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """x: (B, C_in, W) -> (B, C_out, W)."""
-        x = x.transpose(1, 2)
+    def recurrence(self, x: torch.Tensor) -> torch.Tensor:
+        """The recurrent layers' output h (B, L, hidden) for x (B, L, C_in)."""
+        if elman.supported(self.rnn, x) and small_rnns_pay():
+            return elman.time_major(self.rnn, x)  # the layout nn.RNN gives on CPU, time-major memory
         cpu_autocast = x.device.type == "cpu" and torch.is_autocast_enabled("cpu")
         if isinstance(self.rnn, nn.LSTM) and cpu_autocast and not cpu_bf16_native():
             # CPU autocast sends nn.LSTM to oneDNN's bf16 LSTM, which CPUs without bf16 (AVX2 ones) lack:
             # the call fails there. Such a CPU runs the LSTM in float32, as it computes bf16 anyway.
             with torch.autocast("cpu", enabled=False):
-                h, _ = self.rnn(x.float())
-        else:
-            h, _ = self.rnn(x)  # (B, W, hidden)
+                return self.rnn(x.float())[0]
+        return self.rnn(x)[0]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """x: (B, C_in, W) -> (B, C_out, W)."""
+        h = self.recurrence(x.transpose(1, 2))  # (B, W, hidden)
         return step_head(self.head, h).transpose(1, 2)  # on CPU with a fused backward (`step_head`)

@@ -7,7 +7,9 @@ first Linear's bias gradient, each a separate pass through memory. Here one numb
 per row while the row is in cache; the first Linear's weight and input gradients stay two GEMMs,
 the weight's as (x^T d)^T, which MKL runs 1.3x faster than d^T x for this skinny shape (K = 32).
 Measured in the benchmarks' training step (batch 256, W = 100, interleaved in one process): 1.05-1.16x
-faster at 1 and 2 threads.
+faster at 1 and 2 threads. On an AVX2 CPU (AMD's Zen 3) those two GEMMs ran at about half of SGEMM's
+rate, and oneDNN's backward of the forward's 1x1 convolution gives both 1.10x (1 thread) and 1.38x (2
+threads) faster: RNN/LSTM steps 1.01-1.11x (`conv_backward_pays`).
 
 The forward reads the rows where the RNN left them (its CPU output is time-major under the batch-first
 view), with no copy, and in float32 runs the first Linear and its ReLU as oneDNN's 1x1 convolution with
@@ -35,6 +37,7 @@ from torch import nn
 from torch.autograd.function import once_differentiable
 
 from .diag_rnn import numba_threads
+from .isa import cpu_avx2_widest
 
 PARTS = 16  # row blocks with their own partial sums of dW2 and db1: the parallel tasks
 _enabled = True
@@ -94,20 +97,42 @@ def _hidden(x: torch.Tensor, split: tuple[int, int], w: torch.Tensor, bias: torc
     return y.permute(0, 2, 3, 1).reshape(n0 * n1, w.shape[0])  # a view where oneDNN kept channels last
 
 
+def conv_backward_pays() -> bool:
+    """Whether the first Linear's backward runs faster as oneDNN's 1x1-convolution backward than as two
+    MKL GEMMs: on a CPU whose widest vectors are AVX2."""
+    return cpu_avx2_widest()
+
+
+def _first_linear_backward(x, split, w1, d, input_grad: bool):
+    """The first Linear's input and weight gradients (dx or None, dW1) for rows x (N, K) and d (N, H), the
+    gradient at its output: on a CPU where it pays (`conv_backward_pays`), in float32, oneDNN's backward of
+    the forward's 1x1 convolution, both in one call; else two GEMMs, the weight's as (x^T d)^T."""
+    if not (x.dtype == torch.float32 and _CONV_RELU and conv_backward_pays()):
+        return (d @ w1 if input_grad else None), (x.t() @ d).t()
+    n0, n1 = split
+    as_map = lambda rows: rows.view(n0, n1, -1).permute(0, 2, 1).unsqueeze(2)  # noqa: E731 (n0, C, 1, n1)
+    dx, dw, _ = torch.ops.aten.convolution_backward(
+        as_map(d), as_map(x), w1[:, :, None, None], None, [1, 1], [0, 0], [1, 1], False, [0, 0], 1,
+        [input_grad, True, False],
+    )
+    dx = dx.permute(0, 2, 3, 1).reshape(n0 * n1, -1) if input_grad else None  # a view: channels last
+    return dx, dw.view(w1.shape)
+
+
 def _forward(h, w1, b1, w2, b2):
     """The head on h (B, L, K) -> (output (B, L, O), its rows x, their hidden ReLU output r, the map
     from rows back to (B, L, ...))."""
     x, split, back = _rows(h)
     r = _hidden(x, split, w1, b1)
-    return back(F.linear(r, w2, b2)), x, r, back
+    return back(F.linear(r, w2, b2)), x, r, back, split
 
 
 class _StepHead(torch.autograd.Function):
     @staticmethod
     def forward(ctx, h, w1, b1, w2, b2):
-        out, x, r, back = _forward(h, w1, b1, w2, b2)
+        out, x, r, back, split = _forward(h, w1, b1, w2, b2)
         ctx.save_for_backward(x, r, w1, w2)
-        ctx.back = back
+        ctx.back, ctx.split = back, split
         return out
 
     @staticmethod
@@ -123,8 +148,8 @@ class _StepHead(torch.autograd.Function):
         w2 = w2.detach().contiguous()
         numba_threads()
         _backward(r.numpy(), g.numpy(), w2.numpy(), d.numpy(), dw2.numpy(), db1.numpy())
-        dh = back(d @ w1) if ctx.needs_input_grad[0] else None  # in h's layout, the RNN's own
-        return dh, (x.t() @ d).t(), db1.sum(0), dw2.sum(0), g.sum(0)
+        dh, dw1 = _first_linear_backward(x, ctx.split, w1, d, ctx.needs_input_grad[0])
+        return (back(dh) if dh is not None else None), dw1, db1.sum(0), dw2.sum(0), g.sum(0)
 
 
 def _applies(head: nn.Sequential, h: torch.Tensor) -> bool:

@@ -192,7 +192,7 @@ def _predict_recurrent(model, windows: torch.Tensor, rows: np.ndarray, offsets: 
     the per-step head (most of the model's work) runs only on the positions asked for, about half of
     them, instead of on every one."""
     upto = int(offsets.max()) + 1
-    h, _ = model.rnn(windows[:, :, :upto].transpose(1, 2))  # (b, upto, hidden)
+    h = model.recurrence(windows[:, :, :upto].transpose(1, 2))  # (b, upto, hidden)
     picked = h[torch.as_tensor(rows, device=h.device), torch.as_tensor(offsets, device=h.device)]
     return model.head(picked).float()
 

@@ -20,7 +20,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from motorsweep.config import TrainerConfig
 from motorsweep.losses import loss_sums, whole_set_value
-from motorsweep.models.recurrent import cpu_bf16_native
+from motorsweep.models.isa import cpu_bf16_native
 from motorsweep.progress import Progress
 
 
