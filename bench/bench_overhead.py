@@ -42,6 +42,7 @@ T_IMPORT = time.time()
 
 import argparse  # noqa: E402
 import os  # noqa: E402
+import sys  # noqa: E402
 import tempfile  # noqa: E402
 from collections import defaultdict  # noqa: E402
 from contextlib import contextmanager  # noqa: E402
@@ -108,8 +109,10 @@ def flops(key: str, window: int, cfg) -> dict[str, float]:
         model.train()
         model(x).float().square().mean().backward()
 
-    rec = 0.0  # the fused nn.RNN / nn.LSTM kernels count 0: by hand, per window
-    if hasattr(model, "rnn") and isinstance(model.rnn, (torch.nn.RNN, torch.nn.LSTM)):
+    rec = 0.0  # a fused kernel (oneDNN's nn.LSTM on CPU) counts 0 FLOPs: by hand, per window (nn.RNN's
+    # CPU path and `elman`'s run as matmuls, which the counter sees)
+    rnn = getattr(model, "rnn", None)
+    if isinstance(rnn, (torch.nn.RNN, torch.nn.LSTM)) and count(lambda: rnn(x[:1].transpose(1, 2))) == 0:
         h, gates = model.rnn.hidden_size, 4 if isinstance(model.rnn, torch.nn.LSTM) else 1
         layers = range(model.rnn.num_layers)
         rec = window * sum(2 * gates * ((3 if i == 0 else h) * h + h * h) for i in layers)
@@ -230,7 +233,8 @@ def main() -> None:
 
         job_mod.run_job(compose_job(WARM_UP, "i_q"), log=lambda *_: None)
         startup = time.time() - started - generated  # imports + the first job's one-time costs
-        for spec in specs:
+        for i, spec in enumerate(specs, 1):
+            print(f"job {i}/{len(specs)}: {spec}", file=sys.stderr, flush=True)  # the sweep runs minutes
             cfg = compose_job(spec)
             spent.clear()
             t0 = time.perf_counter()
