@@ -316,13 +316,13 @@ def test_rnn_skip_gives_the_same_through_nn_rnn_as_on_cpus_fast_path(monkeypatch
 @pytest.mark.parametrize("p", [0.5, 0.2, 0.75])
 @pytest.mark.parametrize("numba_mask", [True, False], ids=["numba-mask", "torch-fallback"])
 def test_cpu_dropout_draws_nn_dropouts_mask_and_leaves_the_generator_as_it(dtype, p, numba_mask, monkeypatch):
-    from motorsweep.models import dropout_mask
+    from motorsweep import mt19937
     from motorsweep.models.feedforward import Dropout
 
     if numba_mask:
-        assert dropout_mask.mask((2,), 0.5, dtype) is not None  # this build's generator passes the check
+        assert mt19937.mask((2,), 0.5, dtype) is not None  # this build's generator passes the check
     else:
-        monkeypatch.setattr(dropout_mask, "_checked", False)
+        monkeypatch.setattr(mt19937, "_checked", False)
 
     x = torch.randn(64, 300, dtype=dtype, requires_grad=True)
     seed = torch.randn(64, 300, dtype=dtype)
@@ -344,14 +344,14 @@ def test_cpu_dropout_draws_nn_dropouts_mask_and_leaves_the_generator_as_it(dtype
 def test_the_numba_dropout_mask_is_bernoullis_from_any_point_of_the_stream(skip, shape):
     """Every position of the Mersenne Twister's 624-word block (odd ones split each draw's two words
     across blocks), small and block-spanning masks: bernoulli_'s mask and generator state."""
-    from motorsweep.models import dropout_mask
+    from motorsweep import mt19937
 
     runs = []
     for ours in (True, False):
         torch.manual_seed(5)
         torch.empty(skip).uniform_()  # float32: one word per element, so any offset in the block
         if ours:
-            noise = dropout_mask.mask(shape, 0.7, torch.float32)
+            noise = mt19937.mask(shape, 0.7, torch.float32)
         else:
             noise = torch.empty(shape, dtype=torch.float64).bernoulli_(0.7).float().div_(0.7)
         runs.append((noise, torch.default_generator.get_state(), torch.rand(3)))
@@ -360,12 +360,43 @@ def test_the_numba_dropout_mask_is_bernoullis_from_any_point_of_the_stream(skip,
 
 
 def test_the_numba_dropout_mask_falls_back_where_the_generator_is_not_the_one_it_reads(monkeypatch):
-    from motorsweep.models import dropout_mask
+    from motorsweep import mt19937
 
-    monkeypatch.setattr(dropout_mask, "_checked", None)
-    monkeypatch.setattr(dropout_mask, "_STATE_BYTES", 5057)  # another build's state layout
-    assert dropout_mask.mask((4, 4), 0.5, torch.float32) is None
-    assert dropout_mask.mask((4, 4), 0.5, torch.bfloat16) is None  # a dtype it does not write
+    monkeypatch.setattr(mt19937, "_checked", None)
+    monkeypatch.setattr(mt19937, "_STATE_BYTES", 5057)  # another build's state layout
+    assert mt19937.mask((4, 4), 0.5, torch.float32) is None
+    assert mt19937.mask((4, 4), 0.5, torch.bfloat16) is None  # a dtype it does not write
+
+
+@pytest.mark.parametrize(
+    ("n", "k"), [(2, 1), (7, 6), (1000, 1), (1000, 999), (70_001, 4096), (1_500_000, 128)]
+)
+@pytest.mark.parametrize("skip", [0, 1, 623, 624, 2000])
+def test_randperms_head_is_torchs_from_any_point_of_the_stream(n, k, skip):
+    # the epoch's window subset: the same indices, and the generator left where torch.randperm leaves it
+    from motorsweep import mt19937
+
+    ours, ref = torch.Generator().manual_seed(n + skip), torch.Generator().manual_seed(n + skip)
+    for g in (ours, ref):
+        torch.empty(skip, dtype=torch.float32).random_(generator=g)  # to another point of the stream
+    for _ in range(2):  # twice: the second from where the first left the stream
+        got = mt19937.randperm_head(n, k, ours)
+        assert got.dtype == torch.int64 and torch.equal(got, torch.randperm(n, generator=ref)[:k])
+        assert torch.equal(ours.get_state(), ref.get_state())
+    assert mt19937._perm_checked
+
+
+def test_randperms_head_falls_back_where_it_does_not_apply(monkeypatch):
+    from motorsweep import mt19937
+
+    g, ref = torch.Generator().manual_seed(3), torch.Generator().manual_seed(3)
+    for n, k in ((5, 5), (5, 9)):  # all of the permutation (or more): torch's own
+        assert torch.equal(mt19937.randperm_head(n, k, g), torch.randperm(n, generator=ref)[:k])
+    monkeypatch.setattr(mt19937, "_perm_checked", None)
+    monkeypatch.setattr(mt19937, "_STATE_BYTES", 5057)  # another build's state layout
+    assert torch.equal(mt19937.randperm_head(100, 3, g), torch.randperm(100, generator=ref)[:3])
+    assert mt19937._perm_checked is False
+    assert torch.equal(g.get_state(), ref.get_state())
 
 
 def test_ffnn_trains_the_same_with_either_dropout():

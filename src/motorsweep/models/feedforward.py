@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from . import dropout_mask
+from .. import mt19937
 
 
 class Dropout(nn.Dropout):
@@ -15,7 +15,7 @@ class Dropout(nn.Dropout):
 
     On CPU, F.dropout draws its mask with `bernoulli_`, element by element (1.6 ms for a 256 x 512
     batch, 19 % of an FFNN step at 2 threads). `bernoulli_(q)` compares one float64 uniform draw per
-    element with q; `dropout_mask` runs the generator's own stream for those draws in numba, a block of
+    element with q; `mt19937.mask` runs the generator's own stream for those draws in numba, a block of
     624 words at a time (0.25 ms; `uniform_` and a compare, the fallback, take 0.6). The identical mask,
     output and gradient, and the generator in the identical state after. CUDA (whose fused kernel is
     fast) and in-place use take nn.Dropout's path.
@@ -26,7 +26,7 @@ class Dropout(nn.Dropout):
             return super().forward(x)
         keep = 1.0 - self.p
         # as F.dropout: a 0/1 mask in x's dtype divided by keep, then a multiply (backward: grad * noise)
-        noise = dropout_mask.mask(tuple(x.shape), keep, x.dtype)
+        noise = mt19937.mask(tuple(x.shape), keep, x.dtype)
         if noise is None:
             noise = torch.empty(x.shape, dtype=torch.float64).uniform_().lt_(keep).to(x.dtype).div_(keep)
         return x * noise

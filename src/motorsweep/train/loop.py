@@ -21,6 +21,7 @@ from torch.utils.data import DataLoader, Dataset
 from motorsweep.config import TrainerConfig
 from motorsweep.losses import loss_sums, whole_set_value
 from motorsweep.models.isa import cpu_bf16_native
+from motorsweep.mt19937 import randperm_head
 from motorsweep.progress import Progress
 
 
@@ -187,8 +188,8 @@ def fit(
     n_train = len(train_ds) if cfg.windows_per_epoch is None else min(cfg.windows_per_epoch, len(train_ds))
     val_idx = torch.arange(len(val_ds))
     if cfg.val_windows is not None and cfg.val_windows < len(val_ds):
-        pick = torch.randperm(len(val_ds), generator=torch.Generator().manual_seed(seed + 1))
-        val_idx = pick[: cfg.val_windows].sort().values
+        pick = randperm_head(len(val_ds), cfg.val_windows, torch.Generator().manual_seed(seed + 1))
+        val_idx = pick.sort().values
 
     reuse_freed_memory()
     model.to(device)
@@ -205,7 +206,7 @@ def fit(
         model.train()
         t0 = time.perf_counter()
         total, seen = 0.0, 0
-        order = torch.randperm(len(train_ds), generator=gen)[:n_train]  # a fresh subset every epoch
+        order = randperm_head(len(train_ds), n_train, gen)  # a fresh subset every epoch: randperm's head
         with Progress(
             n_batches(n_train, cfg.batch_size), f"epoch {epoch}/{cfg.epochs}", enabled=cfg.progress
         ) as bar:
