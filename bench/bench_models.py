@@ -13,7 +13,8 @@ nn.RNN / nn.LSTM of the benchmark's size alone (forward+backward), and DiagBiRNN
 step-by-step diagonal recurrence. Below the table: DiagBiRNN-Skip's step over (its FLOPs / Skip's FLOP/s)
 (target <= 1.1), and each RNN/LSTM model over its fused kernel alone, beside the floor of that ratio
 (the kernel's time plus the per-step head's FLOPs at SGEMM's rate: no implementation of the paper's
-model can go below it).
+model that runs PyTorch's kernel can go below it; the ReLU RNNs on an AVX2 CPU run their own recurrence,
+faster than nn.RNN's, and can).
 
 On a machine whose cores other processes share, every number moves by up to 2x from minute to minute:
 repetitions of all rows are interleaved so a load change hits them alike (each timed step right after an
@@ -213,7 +214,8 @@ def main() -> None:
                 ratios.append(f"{model} {t[model] / t[fused]:.2f}x (floor {floor:.2f}x)")
         if ratios:
             parts.append(f"model step / fused kernel alone: {', '.join(ratios)} (target <= 1.2; floor: the "
-                         "kernel plus the per-step head's FLOPs at SGEMM's rate)")
+                         "kernel plus the per-step head's FLOPs at SGEMM's rate; a model whose own "
+                         "recurrence beats the kernel can go below it)")
         parts.append(sgemm_spread(sgemm_seconds))
         print(f"{n} thread(s), load average {before:.1f} -> {after:.1f}: {'; '.join(parts)}")
         if args.bf16:
