@@ -19,8 +19,9 @@ array per window, 79 ms for the CPU dataset's 1.5 million training windows and 2
 epoch. Its first k entries are final after its first k swaps, so those run on a map of the positions
 they moved, and the other n - 1 - k words are only stepped past (twisted, never tempered): 1.1 and 9 ms.
 
-Each checks itself against torch's own call once per process on a scratch generator and returns None if
-anything differs (another torch build, another generator), and the caller keeps torch's own draw.
+Each checks itself against torch's own call once per process on a scratch generator. Where anything
+differs (another torch build, another generator) `mask` returns None, so the caller draws with torch,
+and `randperm_head` calls torch.randperm itself.
 """
 
 from __future__ import annotations

@@ -121,7 +121,7 @@ def _first_linear_backward(x, split, w1, d, input_grad: bool):
 
 def _forward(h, w1, b1, w2, b2):
     """The head on h (B, L, K) -> (output (B, L, O), its rows x, their hidden ReLU output r, the map
-    from rows back to (B, L, ...))."""
+    from rows back to (B, L, ...), the rows' (n0, n1) split)."""
     x, split, back = _rows(h)
     r = _hidden(x, split, w1, b1)
     return back(F.linear(r, w2, b2)), x, r, back, split
