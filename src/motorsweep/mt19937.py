@@ -139,15 +139,21 @@ def _draw(shape: tuple[int, ...], keep: float, dtype: torch.dtype, gen: torch.Ge
     return out
 
 
+def _twins(seed: int, offset: int) -> tuple[torch.Generator, torch.Generator]:
+    """Two scratch generators at the same point of one stream: `offset` float64 draws after `seed`."""
+    pair = torch.Generator().manual_seed(seed), torch.Generator().manual_seed(seed)
+    for g in pair:
+        torch.empty(offset, dtype=torch.float64).uniform_(generator=g)
+    return pair
+
+
 def _self_check() -> bool:
     """Whether `_draw` gives `uniform_`'s mask and leaves the generator as `uniform_` does, from a few
     positions in the stream (odd ones make every pair straddle a block)."""
     if torch.default_generator.get_state().numel() != _STATE_BYTES:
         return False
     for offset, size, keep in ((0, 1500, 0.5), (1, 700, 0.8), (311, 5, 0.25), (623, 1248, 0.5)):
-        ours, ref = torch.Generator().manual_seed(7), torch.Generator().manual_seed(7)
-        for g in (ours, ref):
-            torch.empty(offset, dtype=torch.float64).uniform_(generator=g)
+        ours, ref = _twins(7, offset)
         got = _draw((size,), keep, torch.float32, ours)
         want = torch.empty(size, dtype=torch.float64).uniform_(generator=ref).lt_(keep).float().div_(keep)
         if not (torch.equal(got, want) and torch.equal(ours.get_state(), ref.get_state())):
@@ -211,9 +217,7 @@ def _perm_self_check() -> bool:
     if torch.default_generator.get_state().numel() != _STATE_BYTES:
         return False
     for offset, n, k in ((0, 10, 3), (1, 1000, 999), (623, 5000, 100), (5, 70_001, 1500)):
-        ours, ref = torch.Generator().manual_seed(11), torch.Generator().manual_seed(11)
-        for g in (ours, ref):
-            torch.empty(offset, dtype=torch.float64).uniform_(generator=g)
+        ours, ref = _twins(11, offset)
         raw, mt, pos = _read(ours)
         got = np.empty(k, np.int64)
         _write(ours, raw, mt, _head(mt, pos, n, got))

@@ -14,15 +14,14 @@ parameters and result as the module, to that error (tested against it).
 
 from __future__ import annotations
 
-from contextlib import contextmanager
-
 import torch
 from torch import nn
 from torch.autograd.function import once_differentiable
 
 from .diag_kernels import tanh32_
+from .switch import Switch
 
-_enabled = True
+_fast = Switch()  # off: the plain modules (`plain`)
 
 
 def _tanh_(block: torch.Tensor) -> torch.Tensor:
@@ -83,7 +82,7 @@ def supported(rnn: nn.Module, x: torch.Tensor) -> bool:
     batch-first, no dropout between layers while training, no autocast (nn.RNN runs autocast's dtype
     there)."""
     return (
-        _enabled
+        _fast.on
         and type(rnn) is nn.RNN
         and x.device.type == "cpu"
         and not torch.is_autocast_enabled("cpu")
@@ -94,15 +93,9 @@ def supported(rnn: nn.Module, x: torch.Tensor) -> bool:
     )
 
 
-@contextmanager
 def plain():
     """Inside, nn.RNNs run their own forward, so their forward hooks fire (`describe`)."""
-    global _enabled
-    before, _enabled = _enabled, False
-    try:
-        yield
-    finally:
-        _enabled = before
+    return _fast.off()
 
 
 def _directions(rnn: nn.RNN, layer: int, xt: torch.Tensor) -> list[torch.Tensor]:

@@ -27,8 +27,6 @@ run and thread count.
 
 from __future__ import annotations
 
-from contextlib import contextmanager
-
 import numba
 import numpy as np
 import torch
@@ -38,9 +36,10 @@ from torch.autograd.function import once_differentiable
 
 from .diag_rnn import numba_threads
 from .isa import cpu_avx2_widest
+from .switch import Switch
 
 PARTS = 16  # row blocks with their own partial sums of dW2 and db1: the parallel tasks
-_enabled = True
+_fast = Switch()  # off: the plain modules (`unfused`)
 
 
 @numba.njit(cache=True, parallel=True)
@@ -156,7 +155,7 @@ def _applies(head: nn.Sequential, h: torch.Tensor) -> bool:
     """Whether `step_head` runs its own path: CPU, h (B, L, K), float32/64, no autocast (whose dtype its
     kernels do not take), one hidden layer."""
     return (
-        _enabled
+        _fast.on
         and h.device.type == "cpu"
         and not torch.is_autocast_enabled("cpu")
         and h.dim() == 3
@@ -175,16 +174,10 @@ def fused(head: nn.Sequential, h: torch.Tensor) -> bool:
     return _applies(head, h) and torch.is_grad_enabled()
 
 
-@contextmanager
 def unfused():
     """Inside, heads run their plain modules: a FLOP counter then sees the backward's products too, and
     the modules' forward hooks fire (`describe`)."""
-    global _enabled
-    before, _enabled = _enabled, False
-    try:
-        yield
-    finally:
-        _enabled = before
+    return _fast.off()
 
 
 def step_head(head: nn.Sequential, h: torch.Tensor) -> torch.Tensor:
