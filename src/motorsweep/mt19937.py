@@ -16,8 +16,9 @@ where bernoulli_ takes 1.9. A float64 uniform takes two words, hi then lo: u = (
 **An epoch's window subset** (`randperm_head`). Training draws `windows_per_epoch` windows as the first k
 of `torch.randperm(n)`: a Fisher-Yates shuffle of all n windows, one word and one swap into an n-long
 array per window, 79 ms for the CPU dataset's 1.5 million training windows and 2 s for 25 million, every
-epoch. Its first k entries are final after its first k swaps, so those run on a map of the positions
-they moved, and the other n - 1 - k words are only stepped past (twisted, never tempered): 1.1 and 9 ms.
+epoch. Its first k entries are final after its first k swaps, so those run on a small open-addressing
+table of the positions they moved, and the other n - 1 - k words are only stepped past (twisted, never
+tempered): 1.1 and 9 ms.
 
 Each checks itself against torch's own call once per process on a scratch generator. Where anything
 differs (another torch build, another generator) `mask` returns None, so the caller draws with torch,
@@ -29,8 +30,6 @@ from __future__ import annotations
 import numba
 import numpy as np
 import torch
-from numba import types
-from numba.typed import Dict
 
 N, M = 624, 397  # MT19937's state words and its twist offset
 _U = np.uint32
@@ -173,16 +172,30 @@ def mask(shape: tuple[int, ...], keep: float, dtype: torch.dtype) -> torch.Tenso
     return _draw(shape, keep, dtype, torch.default_generator) if _checked else None
 
 
+@numba.njit(cache=True, inline="always")
+def _slot(keys, key, mask):
+    """Where `key` sits in the open-addressing table `keys` (-1: empty), or the empty slot it would take."""
+    s = np.int64((np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(32)) & mask
+    while keys[s] != -1 and keys[s] != key:
+        s = (s + 1) & mask
+    return s
+
+
 @numba.njit(cache=True)
 def _head(mt, pos, n, out):
     """out[i] for i < k = out.size: the first k entries of torch.randperm(n) drawn from the stream at (mt,
-    pos), ATen's Fisher-Yates (for i < n - 1: z = word % (n - i), swap r[i] and r[i + z]) on a map of the
-    positions it moved; then the stream stepped past the rest of randperm's n - 1 words. Advances mt and
-    returns the new pos."""
+    pos), ATen's Fisher-Yates (for i < n - 1: z = word % (n - i), swap r[i] and r[i + z]) on a table of
+    the positions it moved; then the stream stepped past the rest of randperm's n - 1 words. Advances mt
+    and returns the new pos."""
     k = out.size
     new = np.empty(N, np.uint32)
     words = np.empty(N, np.uint32)
-    moved = Dict.empty(key_type=types.int64, value_type=types.int64)  # position -> value, where moved
+    size = 16
+    while size < 2 * k:  # at most k positions are ever moved: the table stays at most half full
+        size *= 2
+    keys = np.full(size, -1, np.int64)  # position -> its value, where moved
+    vals = np.empty(size, np.int64)
+    mask = size - 1
     if pos >= N:
         _twist(mt, new)
         pos = 0
@@ -194,12 +207,15 @@ def _head(mt, pos, n, out):
             pos = 0
         j = i + np.int64(words[pos]) % (n - i)
         pos += 1
-        here = moved.pop(i, i)  # r[i] is final after this swap: never read again
+        s = _slot(keys, i, mask)
+        here = vals[s] if keys[s] == i else i  # r[i] is final after this swap (later ones reach past i)
         if j == i:
             out[i] = here
         else:
-            out[i] = moved.get(j, j)
-            moved[j] = here
+            s = _slot(keys, j, mask)
+            out[i] = vals[s] if keys[s] == j else j
+            keys[s] = j
+            vals[s] = here
     rest = n - 1 - k  # randperm's other draws: only the state moves
     while rest > 0:
         if pos == N:
