@@ -227,6 +227,14 @@ def _head(mt, pos, n, out):
     return pos
 
 
+def _drawn_head(n: int, k: int, gen: torch.Generator) -> torch.Tensor:
+    """`_head` on the generator's own stream, its state advanced."""
+    raw, mt, pos = _read(gen)
+    out = np.empty(k, np.int64)
+    _write(gen, raw, mt, _head(mt, pos, n, out))
+    return torch.from_numpy(out)
+
+
 def _perm_self_check() -> bool:
     """Whether `_head` gives randperm's first k and leaves the generator as randperm does, for small and
     odd sizes, from several points of the stream."""
@@ -234,25 +242,19 @@ def _perm_self_check() -> bool:
         return False
     for offset, n, k in ((0, 10, 3), (1, 1000, 999), (623, 5000, 100), (5, 70_001, 1500)):
         ours, ref = _twins(11, offset)
-        raw, mt, pos = _read(ours)
-        got = np.empty(k, np.int64)
-        _write(ours, raw, mt, _head(mt, pos, n, got))
-        want = torch.randperm(n, generator=ref)[:k]
-        if not (torch.equal(torch.from_numpy(got), want) and torch.equal(ours.get_state(), ref.get_state())):
+        got, want = _drawn_head(n, k, ours), torch.randperm(n, generator=ref)[:k]
+        if not (torch.equal(got, want) and torch.equal(ours.get_state(), ref.get_state())):
             return False
     return True
 
 
 def randperm_head(n: int, k: int, generator: torch.Generator) -> torch.Tensor:
     """`torch.randperm(n, generator=generator)[:k]` for a CPU generator: the same int64 indices and the
-    generator advanced the same, in about k dictionary steps and n / 624 twists instead of n swaps."""
+    generator advanced the same, in k table steps and n / 624 twists instead of n swaps."""
     global _perm_checked
     fast = 0 < k < n < 2**32 // 20 and generator.device.type == "cpu"  # (ATen draws 64-bit words above)
     if fast and _perm_checked is None:
         _perm_checked = _perm_self_check()
     if not (fast and _perm_checked):
         return torch.randperm(n, generator=generator)[:k]
-    raw, mt, pos = _read(generator)
-    out = np.empty(k, np.int64)
-    _write(generator, raw, mt, _head(mt, pos, n, out))
-    return torch.from_numpy(out)
+    return _drawn_head(n, k, generator)
