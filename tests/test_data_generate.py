@@ -8,7 +8,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
@@ -81,14 +80,12 @@ def test_seeds_and_splits_are_deterministic():
     assert counts == {1: [1, 0, 0], 2: [1, 1, 0], 3: [1, 1, 1], 8: [6, 1, 1], 24: [16, 4, 4]}
 
 
-def test_second_call_is_instant_and_does_not_simulate(tiny, data_home, monkeypatch):
+def test_second_call_does_not_simulate(tiny, data_home, monkeypatch):
     def boom(*a, **k):
         raise AssertionError("simulate() called for an existing dataset")
 
     monkeypatch.setattr(sim, "simulate", boom)
-    t0 = time.perf_counter()
     again = ensure_dataset("tiny", root=data_home, progress=False)  # a name works as well as a config
-    assert time.perf_counter() - t0 < 1.0
     assert again.path == tiny.path and again.manifest == tiny.manifest
 
 

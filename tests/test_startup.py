@@ -1,5 +1,6 @@
-"""A new user's wrong commands: each is one line naming key, value and what is allowed, exit code 2, in
-under 3 s (checked before torch, mlflow, data or the store are touched); later errors are one line too."""
+"""A new user's wrong commands: each is one line naming key, value and what is allowed, exit code 2, at
+once (checked before torch, mlflow, data or the store are loaded or touched); later errors are one line
+too."""
 
 from __future__ import annotations
 
@@ -7,7 +8,6 @@ import os
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -17,14 +17,20 @@ from conftest import REPO, sqlite_store
 FAST = ["dataset=tiny", "trainer=smoke", "eval.max_experiments=1", "eval.step=4"]
 
 
+HEAVY = {"torch", "mlflow", "matplotlib"}  # what makes a start take seconds (numba, 0.2 s: the sim config)
+
+
 def motorsweep(args: list[str], home: Path, timeout: float = 300, **env):
-    """`python -m motorsweep ARGS` in a fresh process: (CompletedProcess, wall seconds)."""
+    """`python -m motorsweep ARGS` in a fresh process, under `-X importtime`: (CompletedProcess, the set
+    of modules it imported)."""
     full_env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
     full_env.update(MOTORSWEEP_HOME=str(home), PYTHONUNBUFFERED="1", **env)
-    t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "motorsweep", *args], cwd=REPO, env=full_env,
-                          capture_output=True, text=True, timeout=timeout)
-    return proc, time.perf_counter() - t0
+    proc = subprocess.run([sys.executable, "-X", "importtime", "-m", "motorsweep", *args], cwd=REPO,
+                          env=full_env, capture_output=True, text=True, timeout=timeout)
+    timing = [ln for ln in proc.stderr.splitlines() if ln.startswith("import time:")]
+    imported = {ln.rsplit("|", 1)[1].strip() for ln in timing}
+    proc.stderr = "\n".join(ln for ln in proc.stderr.splitlines() if not ln.startswith("import time:"))
+    return proc, imported
 
 
 def error_lines(proc: subprocess.CompletedProcess) -> list[str]:
@@ -63,24 +69,24 @@ CASES = [
 
 
 @pytest.mark.parametrize("overrides,words", CASES, ids=[" ".join(c[0]) for c in CASES])
-def test_a_wrong_command_is_one_line_exit_2_in_under_3_s(tmp_path, overrides, words):
-    proc, seconds = motorsweep([*overrides], tmp_path)
+def test_a_wrong_command_is_one_line_exit_2_before_anything_heavy_loads(tmp_path, overrides, words):
+    proc, imported = motorsweep([*overrides], tmp_path)
     lines = error_lines(proc)
     assert proc.returncode == 2, proc.stderr[-3000:]
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
     for word in words:
         assert word in lines[0], lines[0]
-    assert seconds < 3.0, f"{seconds:.2f} s"
+    assert not HEAVY & imported, sorted(HEAVY & imported)  # so it answers at once, whatever the load
     assert not (tmp_path / "mlflow.db").exists() and not (tmp_path / "data").exists()  # nothing was made
 
 
 def test_a_multirun_lists_every_bad_job_before_any_starts(tmp_path):
-    proc, seconds = motorsweep(["-m", "model=cnn_deep", "window=20,64,30"], tmp_path)
+    proc, imported = motorsweep(["-m", "model=cnn_deep", "window=20,64,30"], tmp_path)
     lines = error_lines(proc)
     assert proc.returncode == 2 and len(lines) == 2, proc.stderr
     assert "window=20" in lines[0] and "window=30" in lines[1] and "needs window >= 64" in lines[1]
     assert not (tmp_path / "mlflow.db").exists() and not (tmp_path / "multirun").exists()
-    assert seconds < 3.0
+    assert not HEAVY & imported, sorted(HEAVY & imported)
 
 
 def test_a_sweep_file_is_checked_job_by_job(tmp_path):
@@ -97,10 +103,10 @@ def test_hydra_full_error_keeps_the_traceback(tmp_path):
 def test_a_corrupt_store_is_named(tmp_path):
     db = tmp_path / "mlflow.db"
     db.write_bytes(b"this is not a database" * 100)
-    proc, seconds = motorsweep(["model=ffnn_shallow", "window=20"], tmp_path)
+    proc, imported = motorsweep(["model=ffnn_shallow", "window=20"], tmp_path)
     lines = error_lines(proc)
     assert proc.returncode == 2 and len(lines) == 1 and str(db) in lines[0], proc.stderr
-    assert "not a usable SQLite database" in lines[0] and seconds < 3.0
+    assert "not a usable SQLite database" in lines[0] and not HEAVY & imported, sorted(HEAVY & imported)
 
 
 def test_a_damaged_dataset_found_later_is_one_line_exit_2(home, tmp_path):
