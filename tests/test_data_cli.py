@@ -45,7 +45,7 @@ def test_plot_writes_figure_1_under_the_root(data_cli, data_home):
 
 def test_bad_input_is_one_line_saying_what_to_do(data_cli, data_home, tmp_path):
     cases = [
-        (["generate", "dataset=nope"], "unknown dataset 'nope'; available: cpu, sim, tiny", 2),
+        (["generate", "dataset=nope"], "dataset=nope: no such dataset; available: cpu, sim, tiny", 2),
         (["generate", "dataset=tiny", "dataset.duration_s=-1"], "dataset.duration_s=-1.0: must be", 2),
         (["generate", "dataset=tiny", "+dataset.sim.motor.J=-2"], "motor.J=-2", 2),
         (["info", f"path={tmp_path / 'missing'}"], "no dataset at", 2),

@@ -195,7 +195,8 @@ def test_bad_configs_fail_with_one_line_naming_the_key(small, cfg, match):
 
 def test_unknown_dataset_name_lists_the_available_ones():
     with pytest.raises(DatasetConfigError,
-                       match=r"unknown dataset 'tinny'; available: cpu, recordings, sensor, sim, tiny"):
+                       match=r"dataset=tinny: no such dataset; did you mean dataset=tiny\? "
+                             r"available: cpu, recordings, sensor, sim, tiny"):
         load_dataset_config("tinny")
 
 

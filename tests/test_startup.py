@@ -62,6 +62,8 @@ CASES = [
     (["eval.step=0"], ["eval.step=0"]),
     (["dataset.n_experiments=0"], ["dataset.n_experiments=0", "at least 1"]),
     (["model=nope"], ["model=nope", "available:", "encdec_diag_birnn_skip"]),
+    (["model=encdec_skp"], ["model=encdec_skp: no such model; did you mean model=encdec_skip? available:"]),
+    (["dataset=tinny"], ["dataset=tinny: no such dataset; did you mean dataset=tiny?"]),
     (["loss=l1"], ["loss=l1", "mse, tv_mse"]),
     (["+sweep=demo"], ["+sweep=demo", "takes no '+': sweep=demo"]),
     (["mlflow.tracking_uri=http://127.0.0.1:9"], ["http://127.0.0.1:9", "does not answer"]),

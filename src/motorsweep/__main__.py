@@ -50,7 +50,7 @@ def _hydra_message(exc: BaseException) -> str:
     if m:
         group, name = m.group(1), m.group(2)
         options = sorted(p.stem for p in (paths.CONF_DIR / group).glob("*.yaml"))
-        return f"{group}={name}: no such {group}; available: {', '.join(options)}"
+        return config.unknown_option_message(group, name, options)
     m = re.search(r"Multiple values for (\S+)\. To override a value use 'override \S+: (\S+)'", text)
     if m:  # `+group=NAME` for a group the defaults list already has (sweep: null, arm: null, ...)
         group, name = m.group(1), m.group(2)

@@ -132,6 +132,13 @@ def _fields(schema) -> list[str]:
     return [f.name for f in dataclasses.fields(schema)]
 
 
+def unknown_option_message(group: str, name: str, options: list[str]) -> str:
+    """One line for a config group's option that has no file: the closest spelling, then all of them."""
+    close = difflib.get_close_matches(name, options, n=1)
+    hint = f"did you mean {group}={close[0]}? " if close else ""
+    return f"{group}={name}: no such {group}; {hint}available: {', '.join(options)}"
+
+
 def unknown_key_message(key: str, value: Any, known: list[str], plus: bool | None = False) -> str:
     """One line for a key the schema does not have: the close spellings and why `+key` does not help
     (`plus`: the command line added it with '+'; None: it may come from a config file too)."""

@@ -21,6 +21,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from motorsweep import paths
+from motorsweep.config import unknown_option_message
 from motorsweep.data.generate import available_datasets, ensure_dataset
 from motorsweep.data.store import DatasetError, open_dataset
 
@@ -102,7 +103,7 @@ def main() -> None:
             name = a.split("=", 1)[1]
             if name not in available_datasets():
                 _fail(
-                    f"unknown dataset {name!r}; available: {', '.join(available_datasets())} "
+                    f"{unknown_option_message('dataset', name, available_datasets())} "
                     f"(or add {paths.CONF_DIR / 'dataset' / (name + '.yaml')})"
                 )
     problem = _compose_problem(argv[1:])

@@ -29,6 +29,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 
 from motorsweep import paths
+from motorsweep.config import unknown_option_message
 from motorsweep.data import recordings, sensor
 from motorsweep.data.seeds import experiment_seed
 from motorsweep.data.store import (
@@ -130,8 +131,8 @@ def load_dataset_config(name: str, overrides: Mapping | None = None, conf_dir: P
     file = Path(conf_dir or paths.CONF_DIR) / "dataset" / f"{name}.yaml"
     if not file.is_file():
         raise DatasetConfigError(
-            f"unknown dataset {name!r}; available: {', '.join(available_datasets(conf_dir))} "
-            f"(or add conf/dataset/{name}.yaml)"
+            f"{unknown_option_message('dataset', name, available_datasets(conf_dir))} "
+            f"(or add {file})"
         )
     cfg = OmegaConf.load(file)
     if overrides:
