@@ -10,6 +10,8 @@ PY := $(VENV)/bin/python
 TORCH_SPEC ?= torch==2.13.0
 TORCH_INDEX ?= https://download.pytorch.org/whl/cpu
 PORT ?= 5000
+# one server process is enough for one user, and it answers in ~10 s on 2 cores where the default 4 took 19-30 s
+UI_WORKERS ?= 1
 EXTRAS ?= dev,launchers,parquet
 S ?= benchmarks
 ARGS ?=
@@ -101,8 +103,8 @@ plot: install ## Figure 1 of a dataset: make plot D=tiny
 
 # the store and artifact folder under the root, as motorsweep.paths names them
 ui: install ## MLflow UI on 127.0.0.1:5000 against the store under the root (another port: PORT=5001)
-	@echo "MLflow UI: starting on http://127.0.0.1:$(PORT) (it answers after 10-20 s on 2 cores; Ctrl-C stops it)"
-	$(VENV)/bin/mlflow ui --host 127.0.0.1 --port $(PORT) \
+	@echo "MLflow UI: starting on http://127.0.0.1:$(PORT) (it answers after about 10 s on 2 cores; Ctrl-C stops it)"
+	$(VENV)/bin/mlflow ui --host 127.0.0.1 --port $(PORT) --workers $(UI_WORKERS) \
 	  --backend-store-uri "$$($(PY) -c 'from motorsweep import paths; print(paths.default_tracking_uri())')" \
 	  --default-artifact-root "$$($(PY) -c 'from motorsweep import paths; print(paths.artifacts_dir())')"
 

@@ -224,6 +224,9 @@ def main() -> None:
             print("(python -m motorsweep --help lists the groups; docs/reference.md explains the values)",
                   file=sys.stderr)
             sys.exit(USAGE_EXIT)
+        if sys.stderr.isatty():  # the imports below take seconds before a run prints its first line
+            print("motorsweep: the command checks out; loading torch and MLflow (about 10 s on 2 cores)",
+                  file=sys.stderr, flush=True)
     _hydra_main()
 
 
