@@ -103,7 +103,7 @@ plot: install ## Figure 1 of a dataset: make plot D=tiny
 
 # the store and artifact folder under the root, as motorsweep.paths names them
 ui: install ## MLflow UI on 127.0.0.1:5000 against the store under the root (another port: PORT=5001)
-	@echo "MLflow UI: starting on http://127.0.0.1:$(PORT) (it answers after about 10 s on 2 cores; Ctrl-C stops it)"
+	@echo "MLflow UI: starting on http://127.0.0.1:$(PORT) (it answers after about 10 s on 2 idle cores, longer under load; Ctrl-C stops it)"
 	$(VENV)/bin/mlflow ui --host 127.0.0.1 --port $(PORT) --workers $(UI_WORKERS) \
 	  --backend-store-uri "$$($(PY) -c 'from motorsweep import paths; print(paths.default_tracking_uri())')" \
 	  --default-artifact-root "$$($(PY) -c 'from motorsweep import paths; print(paths.artifacts_dir())')"
