@@ -15,6 +15,7 @@ from mlflow.tracking import MlflowClient
 
 from conftest import run_cli
 from motorsweep.report import claims as C
+from motorsweep.report.collect import RunRecord
 
 # Student t 0.975 quantiles, from printed tables (independent of scipy)
 T975 = {1: 12.706204736174707, 2: 4.302652729911275, 4: 2.7764451051977987}
@@ -145,12 +146,33 @@ def test_claims_sweep_at_smoke_scale_end_to_end(home, store, tmp_path):
     assert "C4" in (out / "claims.md").read_text() and r"\begin{table*}" in (out / "claims.tex").read_text()
 
 
-def test_the_report_counts_how_the_trained_runs_ended():
-    from types import SimpleNamespace as R
+def _run(i: int, stopped: str, seed: int, epochs: int = 20, mode: str = "train", **kw) -> RunRecord:
+    fields = dict(run_id=f"r{i}", run_name="", status="FINISHED", start_time=i, model=C.DIAG, window=100,
+                  loss="tv_mse", dataset="cpu", target="all", seed=seed, mode=mode, sweep="claims",
+                  init_from="", parent_run_id="", failure="", stopped=stopped)  # fmt: skip
+    return RunRecord(**{**fields, **kw}, settings={"trainer.epochs": epochs})
 
-    runs = [R(mode="train", stopped=s) for s in ("plateau", "epochs", "epochs", "early_stopping", "cap")]
-    runs.append(R(mode="evaluate", stopped=""))
+
+def test_the_report_counts_how_the_trained_runs_ended():
+    ends = ("plateau", "epochs", "epochs", "early_stopping", "cap")
+    runs = [_run(i, s, seed=i) for i, s in enumerate(ends)]
+    runs.append(_run(9, "", seed=0, mode="evaluate", dataset="sensor"))
     note = C.stop_note(runs)
     assert "5 trained runs" in note and "1 by early stopping" in note and "1 at a plateau" in note
     assert "3 at the step cap while still improving" in note
-    assert C.stop_note([R(mode="evaluate", stopped="")]) is None
+    assert C.stop_note([_run(0, "", seed=0, mode="evaluate", dataset="sensor")]) is None
+
+
+def test_the_stop_count_covers_only_the_runs_the_claims_pair():
+    # three seeds at 40 epochs, two older ones at 20 (all capped), and seed 0 at 40 run twice (forced)
+    older = [_run(i, "epochs", seed=i, epochs=20) for i in range(2)]
+    newer = [_run(10 + i, "plateau", seed=i, epochs=40) for i in range(3)]
+    again = _run(20, "early_stopping", seed=0, epochs=40)
+    notes = C.claims_table([])
+    compared = C.comparable_runs([*older, *newer, again], None, notes)
+    assert {r.run_id for r in compared} == {"r10", "r11", "r12", "r20"}
+    assert any("2 finished runs not comparable left out: trainer.epochs=20" in n for n in notes.notes)
+    note = C.stop_note(compared)  # the newest run of each configuration, as the claims pick them
+    assert note.startswith("How the 3 trained runs ended: 1 by early stopping, 2 at a plateau"), note
+    assert "0 at the step cap while still improving" in note
+    assert C.stop_note([again]).startswith("How the 1 trained run ended:")

@@ -241,8 +241,8 @@ def build_report(
         files += f.files
     seconds["figures"] = time.perf_counter() - t0
     scratch = claims_mod.claims_table([])  # collects what the claims' selection leaves out
-    study = claims_mod.study_runs(recs)
-    claim_rows = claims_mod.claims(study, notes=scratch)
+    study = claims_mod.comparable_runs(claims_mod.study_runs(recs), None, scratch)  # what the claims pair
+    claim_rows = claims_mod.claims(study)
     stops = claims_mod.stop_note(study)
     notes = [*scratch.notes, *([stops] if stops and claim_rows else [])]
     files += claims_mod.write_claims(claim_rows, out_dir, notes)[1]

@@ -295,15 +295,19 @@ def study_runs(records: list[RunRecord]) -> list[RunRecord]:
 
 
 def stop_note(records: list[RunRecord]) -> str | None:
-    """How the trained runs of the study ended (`motorsweep.stopped`), e.g. "48 trained runs: 14 at a
-    plateau, 34 at the step cap while still improving"; None when none trained."""
-    trained = [r for r in records if r.mode == "train" and r.stopped]
+    """How the trained runs the claims compare ended (`motorsweep.stopped`), e.g. "How the 48 trained runs
+    ended: 0 by early stopping, 14 at a plateau at the step cap, 34 at the step cap while still improving";
+    None when none trained. `records`: the comparable runs (`comparable_runs`), of which, as the claims
+    do, only the newest finished run of each configuration counts."""
+    newest = [r for sensor in (False, True) for r in _newest(x for x in records if x.sensor == sensor)]
+    trained = [r for r in newest if r.mode == "train" and r.stopped]
     if not trained:
         return None
     capped = sum(r.stopped in CAPPED for r in trained)
     plateau = sum(r.stopped == "plateau" for r in trained)
     early = sum(r.stopped == "early_stopping" for r in trained)
-    return (f"How the {len(trained)} trained runs ended: {early} by early stopping, {plateau} at a plateau "
+    runs = f"{len(trained)} trained run{'s' * (len(trained) > 1)}"
+    return (f"How the {runs} ended: {early} by early stopping, {plateau} at a plateau "
             f"at the step cap, {capped} at the step cap while still improving (capped).")
 
 
