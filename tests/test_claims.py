@@ -176,3 +176,22 @@ def test_the_stop_count_covers_only_the_runs_the_claims_pair():
     assert note.startswith("How the 3 trained runs ended: 1 by early stopping, 2 at a plateau"), note
     assert "0 at the step cap while still improving" in note
     assert C.stop_note([again]).startswith("How the 1 trained run ended:")
+
+
+def _scored(i: int, model: str, seed: int, val: float, test: float) -> RunRecord:
+    metrics = {f"{split}/{t}/smape": v for split, v in (("val", val), ("test", test))
+               for t in ("i_d", "i_q", "torque")}  # fmt: skip
+    return _run(i, "plateau", seed=seed, model=model, metrics=metrics)
+
+
+def test_the_family_best_needs_every_member_at_a_seed():
+    family = ["cnn_shallow", "cnn_deep"]
+    runs = [_scored(0, "cnn_shallow", 0, 4.0, 4.5), _scored(1, "cnn_deep", 0, 3.0, 3.5),
+            _scored(2, "cnn_shallow", 1, 4.0, 4.4)]  # fmt: skip  # seed 1: the deep CNN never ran
+    side = C.family_side(runs, family, "best benchmark", "smape")
+    assert side.values == {0: pytest.approx(3.5)}  # the deep CNN, best on validation at seed 0
+    assert side.runs == {0: ["r1"]}
+    assert "seed 0: Deep CNN" in side.detail and "missing at some: Deep CNN" in side.detail
+    runs.append(_scored(3, "cnn_deep", 1, 5.0, 5.5))
+    side = C.family_side(runs, family, "best benchmark", "smape")
+    assert side.values == {0: pytest.approx(3.5), 1: pytest.approx(4.4)} and "missing" not in side.detail

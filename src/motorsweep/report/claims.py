@@ -200,23 +200,32 @@ def model_side(runs: list[RunRecord], model: str, metric: str) -> SideValues:
 
 
 def family_side(runs: list[RunRecord], models: list[str], name: str, metric: str) -> SideValues:
-    """Per seed, the family member with the lowest validation SMAPE (at its best window): its test value."""
+    """Per seed, the family member with the lowest validation SMAPE (at its best window): its test value.
+    A seed counts only when every member was scored at it: the best of part of a family is not the
+    family's best (a sweep of a few arms leaves the row without seeds, and the detail names who is
+    missing)."""
     side = SideValues(name)
-    picks = []
+    picks, missing = [], set()
     for seed in sorted({r.seed for r in runs if r.model in models}):
-        best = None
+        scored = []
         for m in models:
             w = best_window(runs, m)
             mine = [r for r in runs if r.model == m and r.window == w and r.seed == seed]
             val, test = _per_seed(mine, "val", "smape"), _per_seed(mine, "test", metric)
-            if seed in val and seed in test and (best is None or val[seed][0] < best[0]):
-                best = (val[seed][0], m, test[seed])
-        if best is not None:
-            _, m, (value, used) = best
+            if seed in val and seed in test:
+                scored.append((val[seed][0], m, test[seed]))
+            else:
+                missing.add(m)
+        if len(scored) == len(models):
+            _, m, (value, used) = min(scored, key=lambda x: x[0])
             side.values[seed], side.runs[seed] = value, [r.run_id for r in used]
             side.capped[seed] = any(r.stopped in CAPPED for r in used)
             picks.append(f"seed {seed}: {label(m)}")
-    side.detail = "best on validation per seed (" + "; ".join(picks) + ")" if picks else ""
+    details = ["best on validation per seed (" + "; ".join(picks) + ")"] if picks else []
+    if missing:
+        names = ", ".join(label(m) for m in models if m in missing)
+        details.append(f"seeds where not every member ran are left out; missing at some: {names}")
+    side.detail = "; ".join(details)
     return side
 
 
