@@ -3,6 +3,8 @@
 # 1 % over the last improving one. A run that reaches the cap counts as converged (stopped=plateau) when
 # its last 2 epochs brought less than 1 % each; otherwise it is marked as capped (stopped=epochs).
 # Why this budget: README, "What the study finds" (bench/learning_curves.py).
+# A longer cap (trainer.epochs=40) wants trainer.patience=40 too: over 40 epochs the rate stays high long
+# enough for patience 6 to stop the CNNs and FFNNs on a noisy validation loss before the schedule anneals.
 optimizer: adam
 lr: 2.0e-3
 weight_decay: 0.0
