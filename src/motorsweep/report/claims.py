@@ -206,11 +206,11 @@ def family_side(runs: list[RunRecord], models: list[str], name: str, metric: str
     missing)."""
     side = SideValues(name)
     picks, missing = [], set()
+    windows = {m: best_window(runs, m) for m in models}  # one per member, not per seed
     for seed in sorted({r.seed for r in runs if r.model in models}):
         scored = []
         for m in models:
-            w = best_window(runs, m)
-            mine = [r for r in runs if r.model == m and r.window == w and r.seed == seed]
+            mine = [r for r in runs if r.model == m and r.window == windows[m] and r.seed == seed]
             val, test = _per_seed(mine, "val", "smape"), _per_seed(mine, "test", metric)
             if seed in val and seed in test:
                 scored.append((val[seed][0], m, test[seed]))
