@@ -12,11 +12,13 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from hydra import compose, initialize_config_dir
 from mlflow import MlflowClient
 
 from conftest import REPO, compose_run, run_cli
 from motorsweep import config, paths
+from motorsweep.launch import Terminated
 from motorsweep.train.job import run_job
 
 FAST = ["dataset=tiny", "trainer=smoke", "eval.max_experiments=1", "eval.step=4"]
@@ -84,6 +86,45 @@ def test_sigterm_ends_a_training_run_killed_with_the_reason(home, store):
     assert ended.info.status == "KILLED"
     assert ended.data.tags["motorsweep.failure"].startswith("Terminated: SIGTERM")
     assert len(client.get_metric_history(run.info.run_id, "val/loss")) < 500
+
+
+@pytest.mark.parametrize("signum, raised", [(signal.SIGTERM, Terminated), (signal.SIGINT, KeyboardInterrupt)])
+def test_a_signal_inside_a_store_commit_is_raised_after_it(store, signum, raised):
+    """Raised inside SQLAlchemy's commit, the exception left SQLite's write lock held, and the run's
+    KILLED record waited behind it for the busy timeout (20 s) on every retry."""
+    from sqlalchemy import event
+    from sqlalchemy.engine import Engine
+
+    from motorsweep import launch, tracking
+
+    tracking.configure(store)
+    client = MlflowClient(store)
+    experiment = client.create_experiment("signals")
+    armed = []
+
+    def signal_in_commit(connection):
+        if armed:
+            armed.clear()
+            os.kill(os.getpid(), signum)
+
+    event.listen(Engine, "commit", signal_in_commit)
+    try:
+        with pytest.raises(raised):
+            with launch.fail_on_sigterm(), tracking.RunLogger(experiment, "signalled") as run:
+                run.log_metrics({"loss": 1.0}, step=0)
+                armed.append(True)
+                start = time.monotonic()
+                run.log_metrics({"loss": 0.5}, step=1)
+    finally:
+        event.remove(Engine, "commit", signal_in_commit)
+    assert not armed, "the commit hook never ran"
+    assert time.monotonic() - start < 10  # not behind the lock
+    ended = client.get_run(run.run_id)
+    assert ended.info.status == "KILLED"
+    assert ended.data.tags["motorsweep.failure"].startswith(raised.__name__)
+    # the batch that was being committed when the signal came is stored whole
+    assert [m.step for m in client.get_metric_history(run.run_id, "loss")] == [0, 1]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def test_squeue_lines_become_submitit_job_states():

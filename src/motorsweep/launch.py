@@ -67,19 +67,35 @@ def fail_on_sigterm() -> Iterator[None]:
     Without it the process dies with its run left RUNNING until a rerun on the same host, or a
     heartbeat timeout on another, marks it stale. submitit ignores SIGTERM in its jobs (and waits for
     SLURM's SIGKILL, KillWait seconds later), so this is entered inside the task, after submitit has
-    set its handlers. The job then writes no result; the launcher reports it with its stderr."""
-    def handler(signum, frame):
+    set its handlers. The job then writes no result; the launcher reports it with its stderr.
+
+    The exception, and Ctrl-C's KeyboardInterrupt, wait for a call into the tracking store to return
+    (`tracking.store.store_call`): raised inside its commit they would leave the store locked and the
+    run's KILLED record stuck behind the lock. A second Ctrl-C, or a second SIGTERM, does not wait."""
+    from motorsweep.tracking.store import raise_between_store_calls
+
+    def on_sigterm(signum, frame):
         signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM ends the process outright
-        raise Terminated("SIGTERM: the job was cancelled, ran out of time or was preempted")
+        reason = "SIGTERM: the job was cancelled, ran out of time or was preempted"
+        raise_between_store_calls(Terminated(reason))
+
+    def on_sigint(signum, frame):
+        raise_between_store_calls(KeyboardInterrupt())
 
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGTERM, handler)
+    previous = signal.signal(signal.SIGTERM, on_sigterm)
+    # Only Python's own Ctrl-C handler is replaced: one that a launcher installed stays its business.
+    interrupt = signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    if interrupt:
+        signal.signal(signal.SIGINT, on_sigint)
     try:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+        if interrupt:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def sacct_works() -> bool:

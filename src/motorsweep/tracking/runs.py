@@ -44,7 +44,7 @@ from motorsweep.record import (
     PID_TAG,
     VERSION_TAG,
 )
-from motorsweep.tracking.store import PARENT_TAG, hostname, retry_locked, sqlite_path
+from motorsweep.tracking.store import PARENT_TAG, hostname, retry_locked, sqlite_path, store_call
 
 log = logging.getLogger(__name__)
 
@@ -248,21 +248,25 @@ class RunLogger:
     def log_artifact(self, path: str | Path, artifact_path: str | None = None) -> None:
         """Copy a local file (or folder) into the run's artifacts, under `artifact_path` if given."""
         path = Path(path)
-        if path.is_dir():
-            self._client.log_artifacts(self.run_id, str(path), artifact_path)
-        else:
-            self._client.log_artifact(self.run_id, str(path), artifact_path)
+        with store_call():
+            if path.is_dir():
+                self._client.log_artifacts(self.run_id, str(path), artifact_path)
+            else:
+                self._client.log_artifact(self.run_id, str(path), artifact_path)
 
     def log_dict(self, obj: Mapping[str, Any], file_name: str) -> None:
         """A JSON (`.json`) or YAML (`.yaml`) artifact from a plain mapping."""
-        self._client.log_dict(self.run_id, dict(obj), file_name)
+        with store_call():
+            self._client.log_dict(self.run_id, dict(obj), file_name)
 
     def log_text(self, text: str, file_name: str) -> None:
-        self._client.log_text(self.run_id, text, file_name)
+        with store_call():
+            self._client.log_text(self.run_id, text, file_name)
 
     def log_figure(self, fig, file_name: str) -> None:
         """A matplotlib figure as an image artifact (`.png`, `.svg`, ...)."""
-        self._client.log_figure(self.run_id, fig, file_name)
+        with store_call():
+            self._client.log_figure(self.run_id, fig, file_name)
 
     def log_model(self, model, name: str = "model", **kwargs) -> str:
         """Store a torch module with `mlflow.pytorch.log_model` (an MLflow 3 "logged model" linked to this
@@ -276,7 +280,8 @@ class RunLogger:
         mlflow.set_experiment(experiment_id=self.experiment_id)
         kwargs.setdefault("serialization_format", "pickle")  # pt2 needs an input example and tracing
         kwargs.setdefault("pip_requirements", [f"torch=={torch.__version__.split('+')[0]}"])  # skip inference
-        mlflow.pytorch.log_model(model, name=name, run_id=self.run_id, **kwargs)
+        with store_call():
+            mlflow.pytorch.log_model(model, name=name, run_id=self.run_id, **kwargs)
         return f"runs:/{self.run_id}/{name}"
 
     download = staticmethod(download)

@@ -1,12 +1,15 @@
 """Where runs are stored: the tracking URI, experiments, and retries for a shared SQLite file.
 
-SQLite is the default store (`<root>/mlflow.db`, artifacts in `<root>/mlartifacts`). Two things make a
+SQLite is the default store (`<root>/mlflow.db`, artifacts in `<root>/mlartifacts`). Three things make a
 shared SQLite file fragile and are handled here:
   1. the first touch of a fresh file creates MLflow's tables with alembic migrations; two processes doing
      it at once fail with "table ... already exists". `configure` serialises that first touch with a file
      lock beside the database and retries.
   2. writers queue on one file lock; a busy moment gives "database is locked". Writes go through
      `retry_locked`.
+  3. an exception raised by a signal handler (SIGTERM, Ctrl-C) inside a commit leaves that connection
+     holding the write lock; handlers raise through `raise_between_store_calls`, which waits for the
+     `store_call` in flight to return.
 The file is switched to SQLite's write-ahead log (WAL): one fsync per commit instead of several (a
 metrics batch drops from ~30 ms to ~5 ms) and readers such as `mlflow ui` no longer block writers. WAL
 needs every process on one machine (not a network file system): set MOTORSWEEP_SQLITE_WAL=0 there, or
@@ -22,6 +25,7 @@ import random
 import re
 import socket
 import sqlite3
+import threading
 import time
 import urllib.error
 import urllib.request
@@ -66,15 +70,51 @@ def _transient(exc: BaseException) -> bool:
     return "database is locked" in text or "database table is locked" in text
 
 
+class _StoreCalls:
+    """The main thread's store calls in flight, and a signal's exception waiting for them to end."""
+    depth = 0
+    deferred: BaseException | None = None
+
+
+@contextlib.contextmanager
+def store_call() -> Iterator[None]:
+    """Mark a call into MLflow: an exception that a signal handler hands to `raise_between_store_calls`
+    meanwhile is raised when the outermost such call returns, not inside it. Raised inside SQLAlchemy's
+    commit, it would leave the connection holding SQLite's write lock, and the run's own failure record
+    would then wait out the busy timeout (20 s) on every retry."""
+    if threading.current_thread() is not threading.main_thread():  # handlers run in the main thread only
+        yield
+        return
+    _StoreCalls.depth += 1
+    try:
+        yield
+    finally:
+        _StoreCalls.depth -= 1
+        if _StoreCalls.depth == 0 and _StoreCalls.deferred is not None:
+            exc, _StoreCalls.deferred = _StoreCalls.deferred, None
+            raise exc
+
+
+def raise_between_store_calls(exc: BaseException) -> None:
+    """For a signal handler: raise `exc` now, or, inside a `store_call`, as soon as it returns. A second
+    signal while one waits raises at once (a second Ctrl-C is meant to stop a store call that hangs)."""
+    if _StoreCalls.depth == 0 or _StoreCalls.deferred is not None:
+        _StoreCalls.deferred = None
+        raise exc
+    _StoreCalls.deferred = exc
+
+
 def retry_locked(fn: Callable[..., T], *args, attempts: int = 10, also: Callable[[BaseException], bool]
                  | None = None, **kwargs) -> T:
-    """Call `fn(*args, **kwargs)`, retrying with jittered backoff while SQLite reports a locked database.
+    """Call `fn(*args, **kwargs)` as a `store_call`, retrying with jittered backoff while SQLite reports a
+    locked database.
 
     `also`: an extra predicate for errors worth retrying (e.g. the table-creation race)."""
     delay = 0.05
     for attempt in range(attempts):
         try:
-            return fn(*args, **kwargs)
+            with store_call():
+                return fn(*args, **kwargs)
         except Exception as exc:
             if attempt == attempts - 1 or not (_transient(exc) or (also is not None and also(exc))):
                 raise
