@@ -195,3 +195,21 @@ def test_the_family_best_needs_every_member_at_a_seed():
     runs.append(_scored(3, "cnn_deep", 1, 5.0, 5.5))
     side = C.family_side(runs, family, "best benchmark", "smape")
     assert side.values == {0: pytest.approx(3.5), 1: pytest.approx(4.4)} and "missing" not in side.detail
+
+
+def test_the_claims_read_the_output_protocol_table2_reads():
+    # seed 0 has both a multi-output run and the three single-output runs: like Table 2, the singles
+    single = [_run(i, "plateau", seed=0, target=t, metrics={f"{s}/{t}/smape": 2.0 for s in ("val", "test")})
+              for i, t in enumerate(("i_d", "i_q", "torque"))]  # fmt: skip
+    multi = _scored(5, C.DIAG, 0, 9.0, 9.0)
+    side = C.model_side([*single, multi], C.DIAG, "smape")
+    assert side.values == {0: pytest.approx(2.0)} and set(side.runs[0]) == {"r0", "r1", "r2"}
+    assert C.model_side([multi], C.DIAG, "smape").values == {0: pytest.approx(9.0)}
+
+
+def test_a_value_that_is_not_finite_gives_no_interval_and_a_dash():
+    from motorsweep.report.tables import DASH, Stat, cell_text
+
+    verdict, why = C.verdict(C.Paired.of([0.9, math.nan, 0.8], [0.5, 0.6, 0.7]), "r2")
+    assert verdict == "inconclusive" and "not finite" in why
+    assert Stat.of([0.9, math.nan]) is None and cell_text(Stat.of([0.9, math.nan])) == DASH

@@ -209,3 +209,101 @@ def test_a_column_with_no_result_yet_is_right_aligned_like_its_numbers(store):
     header = next(ln for ln in lines if ln.startswith("| Quantity"))
     rule = lines[lines.index(header) + 1].strip("|").split("|")
     assert rule[0] == ":---" and set(rule[1:]) == {"---:"}, (header, rule)
+
+
+def test_the_settings_name_a_model_or_loss_variant_and_not_the_defaults():
+    default = config.run_settings(compose_run([]), "cpu/fp32")
+    assert not [k for k in default if k.startswith(("model", "loss"))]
+    raw = config.run_settings(compose_run(["loss.floor=0", "loss.normalise=false"]), "cpu/fp32")
+    assert raw["loss.floor"] == 0 and raw["loss.normalise"] is False
+    per_direction = config.run_settings(compose_run(["model.diag_shared=false"]), "cpu/fp32")
+    assert per_direction["model.diag_shared"] is False
+    # another model or loss by name is a table axis, not a setting
+    assert config.run_settings(compose_run(["model=cnn_deep", "loss=mse"]), "cpu/fp32") == default
+    assert config.run_settings(compose_run([]), "cpu/fp32", "cpu-0123456789ab")["dataset.folder"] == (
+        "cpu-0123456789ab"
+    )
+
+
+def test_table3_and_c3_leave_out_the_raw_tv_formula_runs(store):
+    from motorsweep.report import claims
+
+    for seed in (0, 1, 2):
+        for loss in ("mse", "tv_mse"):
+            store.run(DIAG, 100, "all", seed, loss=loss, sweep="claims", tags=settings())
+    for seed in (0, 1):  # later: the paper's raw formula, far worse, under the same loss name
+        worse = {k: v + 100 for k, v in known(DIAG, 100, "i_d", seed).items()}
+        metrics = {k.replace("/i_d/", f"/{t}/"): v for t in TARGETS for k, v in worse.items()}
+        store.run(DIAG, 100, "all", seed, loss="tv_mse", sweep="claims", metrics=metrics,
+                  tags=settings("loss.floor=0", "loss.normalise=false"))  # fmt: skip
+    records = load_runs(store.uri).records
+    t3 = table3(records)
+    tv_mae = [row[6].mean for row in t3.rows]
+    want = [np.mean([known(DIAG, 100, t, s)[f"test/{t}/mae"] for s in (0, 1, 2)]) for t in TARGETS]
+    assert tv_mae == pytest.approx(want, rel=1e-12) and [row[5] for row in t3.rows] == [3, 3, 3]
+    assert "2 finished runs not comparable left out: loss.floor=0, loss.normalise=False" in " ".join(t3.notes)
+    notes = claims.claims_table([])
+    c3 = [r for r in claims.claims(records, notes=notes) if r.claim == "C3" and r.metric == "mae"][0]
+    assert c3.n_seeds == 3 and c3.mean_a == pytest.approx(np.mean(want), rel=1e-12)
+    assert any("loss.floor=0" in n for n in notes.notes)
+
+
+def test_runs_on_another_folder_of_a_dataset_name_are_left_out(store):
+    # two `dataset=cpu` of other sizes: one name, two folders; older runs say it by their path tag only
+    for seed in (0, 1, 2):
+        tags = {"motorsweep.settings": json.dumps(config.run_settings(compose_run([]), "cpu/fp32",
+                                                                      "cpu-aaaaaaaaaaaa"))}  # fmt: skip
+        if seed == 0:
+            tags = {**settings(), "motorsweep.dataset_path": "/home/me/data/cpu-aaaaaaaaaaaa"}
+        for t in TARGETS:
+            store.run("ffnn_shallow", 20, t, seed, tags=tags)
+    for t in TARGETS:
+        other = {**settings(), "motorsweep.dataset_path": "data/cpu-bbbbbbbbbbbb"}
+        store.run("ffnn_shallow", 20, t, 3, tags=other)
+    t2 = table2(load_runs(store.uri).records)
+    assert {row[0]: row for row in t2.rows}["Shallow Feed-Forward"][3] == 3
+    assert (
+        "3 finished runs not comparable left out: dataset.folder=cpu-bbbbbbbbbbbb where this table has "
+        "dataset.folder=cpu-aaaaaaaaaaaa" in " ".join(t2.notes)
+    )
+
+
+def test_c4_pairs_what_table4_pairs(store):
+    from motorsweep.report import claims
+
+    for seed in (0, 1, 2):  # the fine-tune arms at W = 100: simulation-trained 10, fine-tuned 5
+        source = f"{seed:032d}"
+        for t in TARGETS:
+            _sensor(store, t, seed, "evaluate", source, 10.0)
+            _sensor(store, t, seed, "train", source, 5.0 + 0.1 * seed)
+    for seed in (0, 1, 2):  # later: other sources scored as they are at W = 50, no fine-tune yet
+        for t in TARGETS:
+            _sensor(store, t, seed, "evaluate", f"{seed + 50:032d}", 4.0, window=50)
+    # and a fine-tune of seed 0 at another learning rate (from the same source)
+    lr = settings("dataset=sensor", "trainer.lr=0.05", mode="train")
+    for t in TARGETS:
+        _sensor(store, t, 0, "train", f"{0:032d}", 1.0, tags=lr)
+    records = load_runs(store.uri).records
+    t4 = table4(records)
+    assert [row[2].mean for row in t4.rows] == [10.0] * 3
+    assert [row[6].mean for row in t4.rows] == [pytest.approx(5.1)] * 3
+    c4 = [r for r in claims.claims(records) if r.claim == "C4" and r.metric == "mae"][0]
+    assert (c4.n_seeds, c4.mean_a, c4.mean_b) == (3, pytest.approx(5.1), pytest.approx(10.0))
+    assert c4.verdict == "holds"  # -5.0, -4.9, -4.8 at the three seeds
+
+
+def test_the_claims_use_the_dataset_the_report_is_asked_for(store, tmp_path):
+    import csv
+
+    from motorsweep.report import build_report
+
+    for dataset, seeds in (("cpu", (0, 1, 2)), ("tiny", (0, 1))):
+        for seed in seeds:
+            for loss in ("mse", "tv_mse"):
+                store.run(DIAG, 100, "all", seed, loss=loss, dataset=dataset, sweep="claims", tags=settings())
+    report = build_report(load_runs(store.uri), tmp_path / "rep", dataset="tiny")
+    c3 = [r for r in report.claims if r.claim == "C3" and r.metric != "smape_top_sc"]  # no SC scores here
+    assert len(c3) == 3 and all(r.n_seeds == 2 for r in c3)
+    with open(tmp_path / "rep" / "claims.csv") as f:
+        rows = [row for row in csv.DictReader(f) if row["claim"] == "C3" and row["metric"] == "mae"]
+    assert [row["n_seeds"] for row in rows] == ["2"]

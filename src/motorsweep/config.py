@@ -25,7 +25,7 @@ from typing import Any, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-from motorsweep import paths
+from motorsweep import paths, record
 from motorsweep.signals import TARGETS
 
 
@@ -447,15 +447,19 @@ _TABLE_AXES = ("model", "window", "target", "seed", "init_from", "loss", "mode",
 SCORING_KEYS = ("margin", "step", "max_experiments")
 
 
-def run_settings(cfg: dict, precision: str) -> dict[str, Any]:
+def run_settings(cfg: dict, precision: str, dataset_folder: str | None = None) -> dict[str, Any]:
     """The settings a table holds equal between the runs it compares, as a flat {dotted key: value}.
 
     "eval.margin", "eval.step", "eval.max_experiments": how the splits were scored; "trainer.*" (less
     the keys that do not shape numbers): how the weights were trained; "precision": e.g. "cpu/fp32",
     "cuda/bf16". Every other shaping key that is not a table axis (model, window, target, seed,
-    init_from, loss, mode, dataset) is kept too under its dotted name (e.g. "debug.nan_at_step"). An
-    evaluation run (mode=evaluate) trains nothing: no trainer keys. The report names the differing
-    keys in its notes, so they stay readable rather than hashed.
+    init_from, loss, mode, dataset) is kept too under its dotted name (e.g. "debug.nan_at_step"), and
+    so are the model and loss options that differ from their name's defaults ("loss.floor",
+    "model.diag_shared"; `group_variant`): a table keys its cells by the name, so a variant must not
+    pass for the default. "dataset.folder": the dataset's folder name, `<name>-<hash12>` (its hash
+    covers everything that shapes the bytes), when given: two `dataset=cpu` of other sizes or seeds
+    share a name, not a folder. An evaluation run (mode=evaluate) trains nothing: no trainer keys. The
+    report names the differing keys in its notes, so they stay readable rather than hashed.
     """
     shaped = _shaped(cfg, _UNSHAPING + _TABLE_AXES)
     flat: dict[str, Any] = {}
@@ -468,12 +472,39 @@ def run_settings(cfg: dict, precision: str) -> dict[str, Any]:
             flat[key] = node
 
     walk(shaped, "")
+    # a variant is not its name's default: `loss.floor=0`, `model.dropout=0.2`
+    for group in ("model", "loss"):
+        variant = group_variant(group, cfg.get(group) or {})
+        if variant:
+            walk(variant, group)
     for k in [k for k in flat if k.startswith("eval.") and k.split(".", 1)[1] not in SCORING_KEYS]:
         del flat[k]  # the SC window, figure span, splits list: not the table's numbers
     if cfg.get("mode") == "evaluate":  # scores given weights: the trainer preset shapes nothing
         flat = {k: v for k, v in flat.items() if not k.startswith("trainer.")}
     flat["precision"] = precision
+    if dataset_folder:
+        flat[record.DATASET_FOLDER_SETTING] = dataset_folder
     return flat
+
+
+def group_defaults(group: str, name: str) -> dict[str, Any]:
+    """What Hydra composes for `<group>=<name>` (model or loss), as a plain dict; {} for a name with no
+    file in conf/<group>/."""
+    if group == "model":
+        from motorsweep.models.registry import MODELS, default_config
+
+        return OmegaConf.to_container(default_config(name)) if name in MODELS else {}
+    path = paths.CONF_DIR / group / f"{name}.yaml"
+    return OmegaConf.to_container(OmegaConf.load(path)) if path.is_file() else {}
+
+
+def group_variant(group: str, node: dict) -> dict[str, Any]:
+    """The keys of a composed model or loss mapping whose values differ from its name's defaults
+    (`group_defaults`): {} for the configuration a bare `model=<name>` / `loss=<name>` gives, so runs of
+    the defaults keep the settings they had before any variant ran."""
+    node = json.loads(json.dumps(node, default=str))
+    defaults = json.loads(json.dumps(group_defaults(group, str(node.get("name"))), default=str))
+    return {k: v for k, v in node.items() if k != "name" and (k not in defaults or defaults[k] != v)}
 
 
 def settings_key(settings: dict[str, Any]) -> str:

@@ -36,6 +36,7 @@ DEVICE_TAG = TAG + "device"  # resolved device type: cpu | cuda
 PRECISION_TAG = TAG + "precision"  # the weights' autocast dtype: fp32 | bf16 | fp16
 SETTINGS_TAG = TAG + "settings"  # JSON {dotted key: value}: what a table holds equal between its cells
 SETTINGS_HASH_TAG = TAG + "settings_hash"  # config.settings_key of the settings, for a search
+DATASET_FOLDER_SETTING = "dataset.folder"  # the settings' key of the dataset's folder name (<name>-<hash12>)
 # how it went
 STOPPED_TAG = TAG + "stopped"  # why training ended: early_stopping | plateau | epochs (TrainResult.stopped)
 FAILURE_TAG = TAG + "failure"  # one line: why the run (or a sweep's jobs) failed
@@ -116,7 +117,7 @@ def run_tags(cfg, *, config_hash: str, device: str, precision: str, dataset, ini
     from motorsweep.models import family
     from motorsweep.tracking import current_sweep, git_commit
 
-    settings = config.run_settings(config.plain(cfg), f"{device}/{precision}")
+    settings = config.run_settings(config.plain(cfg), f"{device}/{precision}", Path(str(dataset.path)).name)
     tags = {
         MODEL_TAG: cfg.model["name"],
         FAMILY_TAG: family(cfg.model["name"]),

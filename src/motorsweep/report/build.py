@@ -218,8 +218,8 @@ def build_report(
     """Write Tables 1-4 (.md, .tex, .csv), the figures (.png, .pdf), index.md and index.html under `out_dir`.
 
     loss: the loss of the Table 2 runs (the paper trains every model with tv_mse); dataset: the simulated
-    dataset of Tables 2 and 3 (default: the one with most finished runs); window: Table 3's window and the
-    window of Table 1's parameter counts."""
+    dataset of Tables 2 and 3 and of the claims (default: the one with most finished runs); window: Table
+    3's window and the window of Table 1's parameter counts."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     seconds: dict[str, float] = {}
@@ -241,8 +241,8 @@ def build_report(
         files += f.files
     seconds["figures"] = time.perf_counter() - t0
     scratch = claims_mod.claims_table([])  # collects what the claims' selection leaves out
-    study = claims_mod.comparable_runs(claims_mod.study_runs(recs), None, scratch)  # what the claims pair
-    claim_rows = claims_mod.claims(study)
+    study = claims_mod.comparable_runs(claims_mod.study_runs(recs), dataset, scratch)  # what the claims pair
+    claim_rows = claims_mod.claims(study, dataset)
     stops = claims_mod.stop_note(study)
     notes = [*scratch.notes, *([stops] if stops and claim_rows else [])]
     files += claims_mod.write_claims(claim_rows, out_dir, notes)[1]

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import csv
 import math
+from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +33,16 @@ import numpy as np
 from motorsweep import record
 from motorsweep.models import MODELS, label
 from motorsweep.report.collect import RunRecord
-from motorsweep.report.tables import Table, comparable, pick_dataset, sig, to_html, to_latex, to_markdown
+from motorsweep.report.tables import (
+    Table,
+    comparable,
+    finetune_selection,
+    pick_dataset,
+    sig,
+    to_html,
+    to_latex,
+    to_markdown,
+)
 from motorsweep.signals import TARGETS
 
 DIAG = "encdec_diag_birnn_skip"
@@ -160,7 +170,10 @@ def _per_seed(runs: list[RunRecord], split: str, metric: str) -> dict[int, tuple
     for seed in sorted({r.seed for r in runs}):
         mine = [r for r in runs if r.seed == seed]
         multi = [r for r in mine if r.target == "all"]
-        single = {r.target: r for r in mine if r.target in TARGETS}
+        single: dict[str, RunRecord] = {}
+        for r in mine:  # the first of a target: `_newest` lists the newest first
+            if r.target in TARGETS:
+                single.setdefault(r.target, r)
         per_target = {t: multi[0] for t in TARGETS} if multi else single
         if len(per_target) < len(TARGETS):
             continue
@@ -192,10 +205,24 @@ def best_window(runs: list[RunRecord], model: str) -> int | None:
     return min(scores, key=lambda w: (scores[w], w)) if scores else None
 
 
+def one_protocol(runs: list[RunRecord]) -> list[RunRecord]:
+    """One model's runs of one output protocol, chosen as Table 2 chooses it: the single-output runs (one
+    model per target, the paper's protocol) when some (window, seed) has all three targets, else its
+    multi-output (target=all) runs, so that the claims and Table 2 read the same runs."""
+    have: dict[tuple, set[str]] = {}
+    for r in runs:
+        if r.target in TARGETS:
+            have.setdefault((r.window, r.seed), set()).add(r.target)
+    if any(len(targets) == len(TARGETS) for targets in have.values()):
+        return [r for r in runs if r.target in TARGETS]
+    return [r for r in runs if r.target == "all"]
+
+
 def model_side(runs: list[RunRecord], model: str, metric: str) -> SideValues:
     """A model's per-seed test values at its best window (trained runs on simulation)."""
+    runs = one_protocol([r for r in runs if r.model == model])
     w = best_window(runs, model)
-    mine = [r for r in runs if r.model == model and r.window == w]
+    mine = [r for r in runs if r.window == w]
     return _side(label(model), _per_seed(mine, "test", metric), f"W = {w}" if w is not None else "")
 
 
@@ -206,11 +233,12 @@ def family_side(runs: list[RunRecord], models: list[str], name: str, metric: str
     missing)."""
     side = SideValues(name)
     picks, missing = [], set()
-    windows = {m: best_window(runs, m) for m in models}  # one per member, not per seed
+    member = {m: one_protocol([r for r in runs if r.model == m]) for m in models}
+    windows = {m: best_window(member[m], m) for m in models}  # one per member, not per seed
     for seed in sorted({r.seed for r in runs if r.model in models}):
         scored = []
         for m in models:
-            mine = [r for r in runs if r.model == m and r.window == windows[m] and r.seed == seed]
+            mine = [r for r in member[m] if r.window == windows[m] and r.seed == seed]
             val, test = _per_seed(mine, "val", "smape"), _per_seed(mine, "test", metric)
             if seed in val and seed in test:
                 scored.append((val[seed][0], m, test[seed]))
@@ -236,8 +264,10 @@ def verdict(
     p: Paired, metric: str, noninferior: bool = False, mean_b: float = math.nan, n_capped: int = 0
 ) -> tuple[str, str]:
     """(verdict, why) for the claim "A beats B" (or "A matches or beats B" when `noninferior`)."""
-    if p.n < 2 or not math.isfinite(p.ci_low):
+    if p.n < 2:
         return "inconclusive", f"{p.n} paired seed{'s' * (p.n != 1)}: no interval"
+    if not (math.isfinite(p.ci_low) and math.isfinite(p.ci_high)):
+        return "inconclusive", f"{p.n} paired seeds, a value not finite (e.g. R² of a constant target)"
     sign = -1.0 if LOWER_IS_BETTER[metric] else 1.0
     # better-side and worse-side ends of the interval, as "how much A is better than B"
     gain_low, gain_high = sorted((sign * p.ci_low, sign * p.ci_high))
@@ -329,10 +359,17 @@ def comparable_runs(records: list[RunRecord], dataset: str | None, notes: Table)
     if ds_note:
         notes.note(ds_note)
     sim = comparable(notes, [r for r in sim if r.dataset == dataset], ("val", "test"), who="simulation")
-    sensor = [r for r in records if r.model == DIAG and r.sensor and (r.mode == "evaluate" or r.init_from)]
-    scoring = lambda key: key.startswith("eval.") or key == "precision"  # noqa: E731
-    sensor = comparable(notes, sensor, ("test",), keys=scoring, who="sensor domain")
-    return sim + sensor
+    # C4 fine-tunes the DiagBiRNN-Skip that C1 and C3 compare: the sensor runs at its window, paired by
+    # source run as Table 4 pairs them
+    diag = one_protocol(_newest(r for r in sim if r.loss == "tv_mse" and r.model == DIAG))
+    window = best_window(diag, DIAG)
+    if window is None:  # no simulation runs to choose by: the window most sensor runs have
+        counts = Counter(r.window for r in records if r.model == DIAG and r.sensor and r.finished)
+        window = max(sorted(counts, key=str), key=lambda w: counts[w]) if counts else None
+    _, evaluated, tuned, _, ds_note = finetune_selection(notes, records, window, who="sensor domain")
+    if ds_note:
+        notes.note(f"sensor domain: {ds_note}")
+    return sim + evaluated + tuned
 
 
 def claims(
@@ -393,7 +430,8 @@ def claims(
 
 def finetune_rows(records: list[RunRecord]) -> list[ClaimRow]:
     """C4: fine-tuned (init_from set) vs simulation-trained weights scored as they are (mode=evaluate) on
-    the sensor domain's test split, paired by seed."""
+    the sensor domain's test split, paired by seed. `records`: what `comparable_runs` kept, whose sensor
+    runs are Table 4's selection (`finetune_selection`: one window, one dataset, paired by source run)."""
     sensor = [r for r in records if r.model == DIAG and r.sensor]
     evaluated = _newest(r for r in sensor if r.mode == "evaluate")
     tuned = _newest(r for r in sensor if r.mode == "train" and r.init_from)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from collections import Counter
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePath
 from typing import Any
 
 from motorsweep import paths, record
@@ -121,6 +121,9 @@ def _settings(tags: dict[str, str]) -> dict[str, Any]:
         settings = {}
     if "precision" not in settings and tags.get(record.PRECISION_TAG):
         settings["precision"] = f"{tags.get(record.DEVICE_TAG) or '?'}/{tags[record.PRECISION_TAG]}"
+    if settings and record.DATASET_FOLDER_SETTING not in settings and tags.get(record.DATASET_PATH_TAG):
+        # runs logged before the settings named the dataset's folder: its path tag says it
+        settings[record.DATASET_FOLDER_SETTING] = PurePath(tags[record.DATASET_PATH_TAG]).name
     return settings
 
 

@@ -68,8 +68,9 @@ class Stat:
 
     @staticmethod
     def of(values: Iterable[float]) -> Stat | None:
+        """None (a dash) for no values, or when one is not finite (the R² of a constant target)."""
         v = [float(x) for x in values]
-        if not v:
+        if not v or not all(math.isfinite(x) for x in v):
             return None
         return Stat(float(np.mean(v)), float(np.std(v, ddof=1)) if len(v) > 1 else None, len(v))
 
@@ -360,7 +361,8 @@ COMPARABLE_RULE = (
     "Cells compared only when scored and trained alike: equal eval settings (margin, step, "
     "max_experiments), equal numbers of scored steps ({split}/n_steps), equal trainer settings and "
     "precision (the run's motorsweep.settings tag: its configuration less model, window, target, seed, "
-    "init_from, loss, mode and dataset)."
+    "init_from, loss, mode and dataset, but with the model and loss options that differ from their "
+    "defaults and the dataset's folder)."
 )
 
 
@@ -698,9 +700,9 @@ def table3(records: list[RunRecord], window: int = 100, dataset: str | None = No
 
 
 def _scoring(key: str) -> bool:
-    """Settings both sides of Table 4 share: how the test split was scored and the weights' precision
-    (an evaluation run trains nothing, so it has no trainer settings)."""
-    return key.startswith("eval.") or key == "precision"
+    """Settings both sides of Table 4 share: how the test split was scored, on which data, and the weights'
+    precision (an evaluation run trains nothing, so it has no trainer settings)."""
+    return key.startswith("eval.") or key in ("precision", record.DATASET_FOLDER_SETTING)
 
 
 def pair_by_source(t: Table, evaluated: list[RunRecord], tuned: list[RunRecord]):
@@ -733,12 +735,15 @@ def pair_by_source(t: Table, evaluated: list[RunRecord], tuned: list[RunRecord])
     return [p["evaluate"] for p in pairs], [p["train"] for p in pairs]
 
 
-def table4(
-    records: list[RunRecord], window: int = 100, loss: str = "tv_mse", dataset: str | None = None
-) -> Table:
-    """DiagBiRNN-Skip at `window`, trained with `loss`, on the sensor domain's test split: simulation-
-    trained weights scored there (mode=evaluate) vs the same weights fine-tuned there (mode=train,
-    init_from set), per target; the two sides of a row start from one source run."""
+def finetune_selection(
+    t: Table, records: list[RunRecord], window: int, loss: str = "tv_mse", dataset: str | None = None,
+    who: str = "",
+) -> tuple[list[RunRecord], list[RunRecord], list[RunRecord], str | None, str | None]:
+    """The runs Table 4 and claim C4 compare: DiagBiRNN-Skip on the sensor domain at `window`, from a
+    source trained with `loss`, on one dataset (`pick_dataset`); scored alike, the fine-tunes also trained
+    alike (`comparable`); an evaluation and a fine-tune run per (target, seed) that start from one source
+    run (`pair_by_source`). What is left out is noted on `t` (`who` prefixes the notes). Returns (every
+    run in scope on that dataset, evaluated, tuned, the dataset, its note or None)."""
     scope = [
         r
         for r in records
@@ -751,20 +756,29 @@ def table4(
     ]
     dataset, ds_note = pick_dataset(scope, dataset)
     pool = [r for r in scope if r.dataset == dataset]
+    both = comparable(t, pool, ("test",), keys=_scoring, who=who)
+    tuned = comparable(t, [r for r in both if r.mode == "train"], (),
+                       who=f"{who}, fine-tuned model" if who else "Fine-tuned model")  # fmt: skip
+    evaluated, tuned = pair_by_source(t, [r for r in both if r.mode == "evaluate"], tuned)
+    return pool, evaluated, tuned, dataset, ds_note
+
+
+def table4(
+    records: list[RunRecord], window: int = 100, loss: str = "tv_mse", dataset: str | None = None
+) -> Table:
+    """DiagBiRNN-Skip at `window`, trained with `loss`, on the sensor domain's test split: simulation-
+    trained weights scored there (mode=evaluate) vs the same weights fine-tuned there (mode=train,
+    init_from set), per target; the two sides of a row start from one source run."""
     cols = ["Seeds", "MAE", "SMAPE (%)", "R²"]
-    t = Table(
-        "table4",
-        "Table 4: Simulated vs fine-tuned model on the sensor domain",
+    t = Table("table4", "Table 4: Simulated vs fine-tuned model on the sensor domain", "",
+              ["Quantity", *cols, *cols], groups=[("", 1), ("Simulated model", 4), ("Fine-tuned model", 4)])
+    pool, evaluated, tuned, dataset, ds_note = finetune_selection(t, records, window, loss, dataset)
+    t.caption = (
         f"DiagBiRNN-Skip at W = {window} (loss {loss}) on the sensor-domain test split, per target: the "
         "model trained on simulation (evaluation runs, mode=evaluate) and the same model fine-tuned on the "
         "sensor domain's fine-tuning split; a row pairs the two runs that start from one simulation-trained "
-        f"run (init_from); mean ± sample std over seeds. Dataset {dataset or DASH}.",
-        ["Quantity", *cols, *cols],
-        groups=[("", 1), ("Simulated model", 4), ("Fine-tuned model", 4)],
+        f"run (init_from); mean ± sample std over seeds. Dataset {dataset or DASH}."
     )
-    both = comparable(t, pool, ("test",), keys=_scoring)
-    tuned = comparable(t, [r for r in both if r.mode == "train"], (), who="Fine-tuned model")
-    evaluated, tuned = pair_by_source(t, [r for r in both if r.mode == "evaluate"], tuned)
     groups = {"Simulated model": evaluated, "Fine-tuned model": tuned}
     used = _per_target(t, groups, FINETUNE_HINT)
     status_notes(t, pool)
