@@ -52,6 +52,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 from collections.abc import Iterable
 from pathlib import Path
@@ -77,10 +78,17 @@ class DatasetConfigError(DatasetError, ValueError):
     """A dataset config is wrong (unknown key, wrong type, impossible value)."""
 
 
+def _generate_hint(path: Path) -> str:
+    """The command that makes the dataset of folder `path` (`<name>-<hash12>`) again."""
+    m = re.fullmatch(r"(.+)-[0-9a-f]{12}", path.name)
+    name = m.group(1) if m else "NAME"
+    return f"python -m motorsweep.data generate dataset={name}, with the overrides that made it"
+
+
 def _damaged(path: Path, what: str) -> DatasetError:
     return DatasetError(
         f"dataset {path} is damaged or incomplete: {what}; delete the folder (rm -r {path}) and "
-        f"generate it again (python -m motorsweep.data generate dataset=NAME, or force=true)"
+        f"generate it again ({_generate_hint(path)}, or force=true)"
     )
 
 
@@ -357,7 +365,7 @@ def open_dataset(path: str | os.PathLike, verify: bool | None = None) -> StoredD
         leftovers = sorted(path.parent.glob(path.name + TMP_MARK + "*")) if path.parent.is_dir() else []
         hint = f" (an interrupted generation left {leftovers[0]}; delete it)" if leftovers else ""
         raise DatasetError(
-            f"no dataset at {path}{hint}; make it with: python -m motorsweep.data generate dataset=NAME"
+            f"no dataset at {path}{hint}; make it with: {_generate_hint(path)}"
         )
     mfile = path / MANIFEST
     if not mfile.is_file():
