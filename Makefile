@@ -39,10 +39,12 @@ $(VENV)/.installed: pyproject.toml
 	CPU-only one, rm -rf $(VENV) and make install again where $(TORCH_INDEX) answers, or with a folder of \
 	CPU wheels: PIP_FIND_LINKS=DIR make install"; \
 	stage "4/4 motorsweep and its extras [$(EXTRAS)]"; $(PY) -m pip install --progress-bar on -e ".[$(EXTRAS)]"; \
-	touch $@; stage "done"
+	touch $@; stage "done"; test -n "$$VIRTUAL_ENV$(filter install,$(MAKECMDGOALS))" || echo "$(ACTIVATE_HINT)"
 
+# said once: where the environment is made, and by `make install` itself
+ACTIVATE_HINT := To use motorsweep's commands in this shell:  . $(VENV)/bin/activate   (make targets run .venv's python without it)
 install: $(VENV)/.installed ## create .venv and install torch (CPU) + motorsweep with its extras
-	@test -n "$$VIRTUAL_ENV" || echo "To use motorsweep's commands in this shell:  . $(VENV)/bin/activate   (make targets run .venv's python without it)"
+	@test -n "$$VIRTUAL_ENV" || test -z "$(filter install,$(MAKECMDGOALS))" || echo "$(ACTIVATE_HINT)"
 
 demo: install ## the main job at the small scale: tiny dataset, a sweep of all 14 variants, tables and figures
 	$(PY) -m motorsweep.data generate dataset=tiny
