@@ -261,6 +261,16 @@ def test_empty_files_and_unknown_extension(tmp_path):
         load_recording(tmp_path / "notes.txt", cfg)
 
 
+def test_a_csv_that_is_not_utf8_text_names_the_file(tmp_path):
+    good = _bad_csv(tmp_path, name="latin1.csv")
+    text = good.read_text().replace("Id/A", "Id·A")  # a header cell saved in Latin-1
+    good.write_bytes(text.encode("latin-1"))
+    (tmp_path / "packed.csv").write_bytes(b"PK\x03\x04\xa4\x00" + bytes(range(256)) * 4)  # a zip, renamed
+    for name in ("latin1.csv", "packed.csv"):
+        with pytest.raises(DatasetError, match=rf"{name.replace('.', '[.]')}: not UTF-8 text \(byte \d+"):
+            load_recording(tmp_path / name, config(tmp_path))
+
+
 def test_missing_pyarrow_names_the_extra(tmp_path, monkeypatch):
     write_parquet(tmp_path / "a.parquet", raw_columns())
     monkeypatch.setitem(sys.modules, "pyarrow.parquet", None)  # import pyarrow.parquet -> ImportError
@@ -366,3 +376,32 @@ def test_a_sensor_dataset_exported_to_csv_imports_back(tmp_path):
     assert [rec.experiment(e)["source_file"] for e in rec.experiment_ids()] == ["exp0000.csv", "exp0001.csv"]
     for a, b in zip(sens.experiment_ids(), rec.experiment_ids(), strict=True):
         np.testing.assert_array_equal(rec.load(b), sens.load(a))  # float32 -> repr -> float32 is exact
+
+
+def test_a_recording_too_short_for_the_run_is_named_before_a_run_opens(tmp_path):
+    from conftest import compose_run
+    from motorsweep.config import typed
+    from motorsweep.train.job import check_dataset_fits
+
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for name, seconds in (("r0.csv", 2.0), ("r1.csv", 0.12), ("r2.csv", 2.0)):
+        write_csv(folder / name, raw_columns(duration_s=seconds))
+    ds = ensure_dataset(config(folder), root=tmp_path / "home", progress=False)
+    # r1 is ~30 samples: in the fine-tune split it cannot hold W = 50, in the test split it is too short
+    # to score with eval.margin=20 (more than 40 samples); either way the file is named
+    named = r"experiment \S+ \(from r1\.csv\) of the \w+ split has \d+ samples"
+    with pytest.raises(DatasetError, match=named):
+        check_dataset_fits(typed(compose_run(["model=ffnn_shallow", "window=50", "eval.margin=20"])), ds)
+    check_dataset_fits(typed(compose_run(["model=ffnn_shallow", "window=5", "eval.margin=2"])), ds)
+
+    one = tmp_path / "one"
+    one.mkdir()
+    write_csv(one / "r0.csv", raw_columns())
+    ds = ensure_dataset(config(one), root=tmp_path / "home", progress=False)
+    assert not ds.experiment_ids("test")  # one file: the fine-tune split only
+    scoring = typed(compose_run(["model=ffnn_shallow", "window=20", "mode=evaluate", "init_from=abc",
+                                 "eval.splits=[test]"]))  # fmt: skip
+    nothing = r"has no test experiments, so eval.splits=\['test'\] scores nothing"
+    with pytest.raises(DatasetError, match=nothing):
+        check_dataset_fits(scoring, ds)

@@ -159,6 +159,16 @@ def _parquet_module():
 
 
 def _read_csv(file: Path, delimiter: str) -> dict[str, np.ndarray]:
+    try:
+        return _parse_csv(file, delimiter)
+    except UnicodeDecodeError as e:
+        raise DatasetError(
+            f"{file}: not UTF-8 text (byte {e.start}: {e.reason}); save it as a UTF-8 CSV, or leave it out "
+            f"with dataset.glob"
+        ) from None
+
+
+def _parse_csv(file: Path, delimiter: str) -> dict[str, np.ndarray]:
     with open(file, newline="", encoding="utf-8-sig") as f:
         header = next(csv.reader(f, delimiter=delimiter), None)
     if not header or not any(h.strip() for h in header):
@@ -170,6 +180,8 @@ def _read_csv(file: Path, delimiter: str) -> dict[str, np.ndarray]:
         raise DatasetError(f"{file}: empty file (a header, no data rows)")
     try:  # the fast reader, for clean numeric tables
         data = np.loadtxt(file, delimiter=delimiter, skiprows=1, dtype=np.float64, ndmin=2, encoding="utf-8")
+    except UnicodeDecodeError:
+        raise
     except ValueError:
         # empty cells or text: genfromtxt makes them NaN, which the checks report with their row; a row
         # with another number of cells is an error (never skipped)
@@ -183,6 +195,8 @@ def _read_csv(file: Path, delimiter: str) -> dict[str, np.ndarray]:
                 encoding="utf-8",
                 invalid_raise=True,
             )
+        except UnicodeDecodeError:
+            raise
         except ValueError as e:
             msg = " ".join(str(e).split())
             raise DatasetError(f"{file}: rows do not match the header ({msg[:200]})") from None

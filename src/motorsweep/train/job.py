@@ -23,6 +23,7 @@ from motorsweep import STARTED_AT, record, tracking
 from motorsweep.config import ConfigError, RunConfig, config_hash, plain, targets_of, typed, window_shortfall
 from motorsweep.data import Normaliser, StoredDataset, WindowDataset, ensure_dataset
 from motorsweep.data.normalise import kept_normalised_arrays
+from motorsweep.data.store import DatasetError
 from motorsweep.locks import file_lock, lock_path
 from motorsweep.losses import make_loss
 from motorsweep.models import build_model, diag_kernels, min_window
@@ -168,6 +169,7 @@ def prepare(cfg: RunConfig) -> Job:
     if init_run:
         check_source_run(cfg, init_run)
     ds = ensure_dataset(cfg.dataset)
+    check_dataset_fits(cfg, ds)
     # the dataset's content digest: a regenerated dataset with other bytes is a new run
     identity = {
         "init_from": init_run,
@@ -187,6 +189,46 @@ def prepare(cfg: RunConfig) -> Job:
         experiment_id,
         started_at,
     )
+
+
+def check_dataset_fits(cfg: RunConfig, ds: StoredDataset) -> None:
+    """DatasetError, before a run opens, when an experiment the run reads is too short for it (training
+    and validation experiments must hold a window, scored ones more than 2·eval.margin samples; a
+    recording is named by its file), or when an evaluation run would score nothing (a split of
+    eval.splits without experiments)."""
+
+    def named(exp_id: str) -> str:
+        source = ds.experiment(exp_id).get("source_file")
+        return f"experiment {exp_id}" + (f" (from {source})" if source else "")
+
+    def n_samples(exp_id: str) -> int:
+        return int(ds.experiment(exp_id)["n_samples"])
+
+    where = f"dataset {ds.path.name}"
+    if cfg.mode == "train":
+        for split in ("train", "val"):
+            for exp_id in ds.experiment_ids(split):
+                if n_samples(exp_id) < cfg.window:
+                    raise DatasetError(
+                        f"{where}: {named(exp_id)} of the {split} split has {n_samples(exp_id)} samples, "
+                        f"fewer than window={cfg.window}; use a shorter window or leave the file out"
+                    )
+    margin = cfg.eval.margin
+    for split in cfg.eval.splits:
+        ids = ds.experiment_ids(split)[: cfg.eval.max_experiments]
+        if not ids and cfg.mode == "evaluate":
+            raise DatasetError(
+                f"{where} has no {split} experiments, so eval.splits={list(cfg.eval.splits)} scores nothing; "
+                f"choose a split that has experiments (python -m motorsweep.data info) or change "
+                f"dataset.split"
+            )
+        for exp_id in ids:
+            if n_samples(exp_id) <= 2 * margin:
+                raise DatasetError(
+                    f"{where}: {named(exp_id)} of the {split} split has {n_samples(exp_id)} samples, too "
+                    f"short to score with eval.margin={margin} (needs more than {2 * margin}); use a "
+                    f"smaller eval.margin or leave the file out"
+                )
 
 
 def resume_or_skip(job: Job, log=print) -> dict | None:
