@@ -159,3 +159,55 @@ def test_model_and_loss_yaml_files_list_every_key_of_their_dataclass():
     for file in (paths.CONF_DIR / "loss").glob("*.yaml"):
         yaml = OmegaConf.to_container(OmegaConf.load(file))
         assert set(yaml) == {f.name for f in dataclasses.fields(loss_config(yaml))}, file.name
+
+
+def _under_read_only(folder: Path, args: list[str], home: Path) -> subprocess.CompletedProcess:
+    """`python -m motorsweep ARGS` with `folder` read-only: a read-only bind mount in a private mount
+    namespace when root (whom permission bits do not stop), else the folder's write bits cleared."""
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    env.update(MOTORSWEEP_HOME=str(home), PYTHONUNBUFFERED="1")
+    cmd = [sys.executable, "-m", "motorsweep", *args]
+    if os.geteuid() != 0:
+        folder.chmod(0o555)
+        try:
+            return subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+        finally:
+            folder.chmod(0o755)
+    if not shutil.which("unshare"):
+        pytest.skip("root without unshare: no way to make a folder read-only for this process")
+    script = f'mount --bind "{folder}" "{folder}" && mount -o remount,bind,ro "{folder}" && exec "$@"'
+    proc = subprocess.run(["unshare", "-m", "sh", "-c", script, "sh", *cmd], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=300)
+    if "mount" in proc.stderr and "error: " not in proc.stderr:
+        pytest.skip(f"no private read-only mount here: {proc.stderr.strip()[:200]}")
+    return proc
+
+
+def test_a_store_or_an_output_root_that_cannot_be_written_is_one_line(tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    store = f"mlflow.tracking_uri=sqlite:///{ro}/mlflow.db"
+    proc = _under_read_only(ro, ["model=ffnn_shallow", "window=20", store], tmp_path / "home")
+    lines = error_lines(proc)
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr[-3000:]
+    assert store in lines[0] and "is not writable" in lines[0]
+    proc = _under_read_only(ro, ["model=ffnn_shallow", "window=20"], ro)
+    lines = error_lines(proc)
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr[-3000:]
+    assert f"the output root {ro} is not writable" in lines[0] and "MOTORSWEEP_HOME" in lines[0]
+    assert not list(ro.iterdir())  # nothing written there
+
+
+def test_a_bad_value_or_key_in_a_sweep_file_names_the_file_and_the_key(tmp_path):
+    conf = tmp_path / "conf"
+    shutil.copytree(REPO / "conf", conf)
+    (conf / "sweep" / "bad_type.yaml").write_text("# @package _global_\nwindow: twenty\n")
+    (conf / "arm" / "bad_key.yaml").write_text("# @package _global_\ntrainer:\n  epochz: 3\n")
+    proc, _ = motorsweep(["sweep=bad_type"], tmp_path, MOTORSWEEP_CONF=str(conf))
+    assert proc.returncode == 2 and error_lines(proc) == [
+        "error: conf/sweep/bad_type.yaml: window: Value 'twenty' of type 'str' could not be converted to "
+        "Integer"], proc.stderr  # fmt: skip
+    proc, _ = motorsweep(["arm=bad_key"], tmp_path, MOTORSWEEP_CONF=str(conf))
+    (line,) = error_lines(proc)
+    assert proc.returncode == 2 and line.startswith(
+        "error: conf/arm/bad_key.yaml: unknown key trainer.epochz (value 3): did you mean trainer.epochs?")

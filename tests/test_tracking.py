@@ -420,7 +420,7 @@ def test_sweep_callback_stops_the_sweep_when_the_store_is_unreachable(tmp_path, 
     callback = SweepCallback(tracking_uri="http://127.0.0.1:1", experiment="swept")
     with pytest.raises(SystemExit) as stop:
         callback.on_multirun_start(sweep_config(tmp_path / "sweep"))
-    assert stop.value.code == 1
+    assert stop.value.code == 2
     assert "not reachable" in capsys.readouterr().err
     assert not (tmp_path / "sweep" / PARENT_FILE).exists() and PARENT_ENV not in os.environ
 
@@ -449,7 +449,7 @@ def test_real_hydra_multirun_gets_one_parent_and_child_runs(tmp_path):
 
     # An unreachable store stops a real sweep before its first job (Hydra only warns on Exception).
     bad = run_app(tmp_path, "x=1,2", "tracking_uri=http://127.0.0.1:1", f"hydra.sweep.dir={tmp_path / 'bad'}")
-    assert bad.returncode == 1 and "no job was started" in bad.stderr, bad.stderr
+    assert bad.returncode == 2 and "no job was started" in bad.stderr, bad.stderr
     assert not list(tmp_path.glob("bad/*/.hydra"))  # no job folder
 
 

@@ -58,6 +58,22 @@ def _hydra_message(exc: BaseException) -> str:
     m = re.match(r"Error merging override (\S+)", text)
     if m and cause:
         return f"{m.group(1)}: {cause.splitlines()[0]}"
+    m = re.match(r"In '([^']+)': \w+ raised while composing config:\n(.+)", text)
+    if m:  # a bad value or key inside a config file (a sweep or an arm): name the file and the key
+        where, detail = f"conf/{m.group(1)}.yaml", m.group(2).strip()
+        key = re.search(r"full_key: (\S+)", text)
+        unknown = re.match(r"Key '[^']+' not in", detail)
+        known = _known_keys(key.group(1).rpartition(".")[0]) if key and unknown else None
+        if known is not None:
+            from omegaconf import OmegaConf
+
+            try:
+                file = paths.CONF_DIR / f"{m.group(1)}.yaml"
+                value = OmegaConf.select(OmegaConf.load(file), key.group(1), default="?")
+            except Exception:  # the message stays useful without the value
+                value = "?"
+            return f"{where}: " + config.unknown_key_message(key.group(1), value, known, plus=None)
+        return f"{where}: {key.group(1) + ': ' if key else ''}{detail}"
     first = next((ln.strip() for ln in (text + "\n" + cause).splitlines() if ln.strip()), type(exc).__name__)
     return first
 

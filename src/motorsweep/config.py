@@ -20,6 +20,7 @@ import math
 import os
 import re
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Optional
 
 from hydra.core.config_store import ConfigStore
@@ -215,16 +216,39 @@ def window_shortfall(model_cfg: dict, window: int, min_window=conv_min_window) -
     return f"{model_cfg['name']} needs window >= {smallest}" if window < smallest else None
 
 
+def _writable(path: str | os.PathLike) -> bool:
+    """Whether `path`, or the nearest folder above it that exists (where it would be created), can be
+    written (a read-only mount, or a folder of another user's, cannot)."""
+    p = Path(path).absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return os.access(p, os.W_OK)
+
+
 def check_store(uri: str | None, timeout_s: float = 2.0) -> None:
-    """A tracking store that cannot work, found before a run opens: a SQLite file that is not a
-    database (named), an `http(s)://` server that does not answer (its URI named). ConfigError."""
+    """A tracking store that cannot work, found before a run opens: an output root or a SQLite file (or
+    its folder) that cannot be written, a SQLite file that is not a database (named), an `http(s)://`
+    server that does not answer (its URI named). ConfigError."""
     import sqlite3
     import urllib.error
     import urllib.request
 
+    root = paths.home()
+    if not _writable(root):
+        raise ConfigError(
+            f"the output root {root} is not writable (datasets, runs and Hydra's folders go there); run "
+            f"from a writable folder or set MOTORSWEEP_HOME to one"
+        )
     uri = str(uri) if uri else paths.default_tracking_uri()
     if uri.startswith("sqlite:///"):
         path = uri[len("sqlite:///"):].split("?", 1)[0]
+        if path and path != ":memory:":
+            for where in (path, os.path.dirname(os.path.abspath(path))):  # SQLite writes beside the file
+                if not _writable(where):
+                    raise ConfigError(
+                        f"mlflow.tracking_uri={uri}: {where} is not writable; point mlflow.tracking_uri at "
+                        f"a store in a writable folder"
+                    )
         if path and path != ":memory:" and os.path.isfile(path) and os.path.getsize(path) > 0:
             try:
                 with contextlib.closing(sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=5)) as con:

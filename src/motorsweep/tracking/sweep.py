@@ -114,7 +114,7 @@ class SweepCallback(Callback):
             print(f"motorsweep: MLflow tracking could not be set up, so no job was started.\n"
                   f"  tracking_uri={where} experiment={self.experiment}\n"
                   f"  {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
-            raise SystemExit(1) from exc
+            raise SystemExit(2) from exc  # a store the sweep cannot use: the user's to fix, as at start-up
 
     def _open(self, config: DictConfig) -> None:
         sweep_dir = Path(str(config.hydra.sweep.dir)).resolve()
