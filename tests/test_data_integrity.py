@@ -128,17 +128,22 @@ print("RESULT", json.dumps({"status": out["status"], "run_id": out["run_id"]}), 
 
 
 def test_one_configuration_started_twice_at_once_trains_once(own_home, store, tmp_path):
+    from motorsweep import tracking
     from motorsweep.train.job import prepare
 
     cfg = compose_run([*FAST, f"mlflow.tracking_uri={store}"])
-    lock = lock_path(prepare(config.typed(cfg)).config_hash, own_home)  # the identity run_job locks on
-    env = dict(os.environ, MOTORSWEEP_HOME=str(own_home), PYTHONUNBUFFERED="1")
+    # the identity run_job locks on, beside the store: the second process has another output root
+    lock = lock_path(prepare(config.typed(cfg)).config_hash, tracking.lock_root(store))
+    assert lock.parent.parent.parent == Path(store.removeprefix("sqlite:///")).parent
+    other_home = tmp_path / "other_home"
+    shutil.copytree(own_home / "data", other_home / "data", ignore=shutil.ignore_patterns("*.lock"))
     logs = [tmp_path / f"job{k}.log" for k in range(2)]
     with file_lock(lock):  # hold the job's lock: both processes must reach it and wait
         procs = [
-            subprocess.Popen([sys.executable, "-c", JOB, json.dumps(cfg)], cwd=REPO, env=env,
+            subprocess.Popen([sys.executable, "-c", JOB, json.dumps(cfg)], cwd=REPO,
+                             env=dict(os.environ, MOTORSWEEP_HOME=str(home), PYTHONUNBUFFERED="1"),
                              stdout=open(log, "w"), stderr=subprocess.STDOUT)
-            for log in logs
+            for log, home in zip(logs, (own_home, other_home), strict=True)
         ]
         deadline = time.monotonic() + 240
         while not all("waiting for" in log.read_text() for log in logs):

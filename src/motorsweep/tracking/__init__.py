@@ -50,6 +50,7 @@ from motorsweep.tracking.store import (  # noqa: E402
     PARENT_TAG,
     configure,
     ensure_experiment,
+    lock_root,
     retry_locked,
 )
 from motorsweep.tracking.sweep import (  # noqa: E402
@@ -67,5 +68,5 @@ __all__ = [
     "configure", "current_sweep", "default_tags", "download", "ensure_experiment", "failure_summary",
     "flatten_config", "git_commit", "is_stale", "key_params", "load_model", "log_dataset_input",
     "log_torch_model", "mark_stale", "metric_history", "parent_run_id", "previous_runs", "register_best",
-    "retry_locked", "run_tags", "runs_frame",
+    "lock_root", "retry_locked", "run_tags", "runs_frame",
 ]

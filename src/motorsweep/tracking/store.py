@@ -76,6 +76,14 @@ class _StoreCalls:
     deferred: BaseException | None = None
 
 
+def lock_root(tracking_uri: str | None) -> Path:
+    """Where a configuration's training lock lives (`locks.lock_path(hash, root)`): the folder of a SQLite
+    store, so that processes with other output roots that write to one store still take turns; the
+    output root for any other store (the default store's folder is the output root, as before)."""
+    db = sqlite_path(str(tracking_uri) if tracking_uri else paths.default_tracking_uri())
+    return db.parent if db is not None else paths.home()
+
+
 @contextlib.contextmanager
 def store_call() -> Iterator[None]:
     """Mark a call into MLflow: an exception that a signal handler hands to `raise_between_store_calls`

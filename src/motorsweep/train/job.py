@@ -373,7 +373,7 @@ def run_job(cfg: dict, sweep_dir: str | None = None, log=print) -> dict:
     if (done := not_applicable(cfg, log)) is not None:
         return done
     job = prepare(cfg)
-    with file_lock(lock_path(job.config_hash), waiting=log):
+    with file_lock(lock_path(job.config_hash, tracking.lock_root(cfg.mlflow.tracking_uri)), waiting=log):
         return run_prepared(job, sweep_dir, log)
 
 
