@@ -184,9 +184,9 @@ def _repeat_time(c):
         (
             _nan_at_17,
             r"bad\.csv: column 'Id/A' \(i_d\) has 1 NaN, infinite or non-numeric values, the first at "
-            r"data row 17",
+            r"data row 17 \(line 19 of the file\)",
         ),
-        (_repeat_time, r"bad\.csv: time column 'Zeit \[ms\]' does not increase at data row 42"),
+        (_repeat_time, r"bad\.csv: time column 'Zeit \[ms\]' does not increase at data row 42 \(line 44 "),
     ],
 )
 def test_bad_csv_names_file_and_column(tmp_path, edit, match):

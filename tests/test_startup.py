@@ -41,6 +41,9 @@ CASES = [
     # (overrides, words the one line must hold)
     (["model=cnn_shallow", "window=20"], ["window=20", "cnn_shallow needs window >= 52"]),
     (["dataset=recordings"], ["no recordings folder", "dataset.path='recordings'"]),
+    (["dataset=recordings", "dataset.columns.torq.column=T"],  # the first missing key of the path
+     ["unknown key dataset.columns.torq (value 'T')", "did you mean dataset.columns.torque?",
+      "dataset.columns's keys are u_d, u_q"]),
     (["trainer.epoch=3"], ["unknown key trainer.epoch", "did you mean trainer.epochs",
                             "Adding it as '+trainer.epoch=...' would not help"]),
     (["+trainer.epoch=3"], ["unknown key trainer.epoch", "did you mean trainer.epochs", "Nothing reads it"]),

@@ -145,10 +145,17 @@ def _typed_values(cfg, lines: list[str], parser) -> dict[str, object]:
             else:
                 OmegaConf.update(cfg, key, value, merge=False)
         except (ConfigAttributeError, ConfigKeyError):
-            node = OmegaConf.select(cfg, parent) if parent else cfg
+            # name the first key of the path that does not exist (`dataset.columns.torq` of
+            # `dataset.columns.torq.column`), with its parent's keys
+            parts = key.split(".")
+            depth = len(parts) - 1
+            while depth and not hasattr(OmegaConf.select(cfg, ".".join(parts[:depth])), "keys"):
+                depth -= 1
+            node = OmegaConf.select(cfg, ".".join(parts[:depth])) if depth else cfg
             known = [str(k) for k in node.keys()] if hasattr(node, "keys") else []
             plus = ov.is_add() or ov.is_force_add()
-            message = config.unknown_key_message(key, line.split("=", 1)[1], known, plus)
+            missing = ".".join(parts[: depth + 1])
+            message = config.unknown_key_message(missing, line.split("=", 1)[1], known, plus)
             raise config.ConfigError(message) from None
         except ValueError as exc:  # OmegaConf's ValidationError: a value of the wrong type
             raise config.ConfigError(f"{line}: {str(exc).splitlines()[0]}") from None

@@ -288,12 +288,17 @@ def _column(cols: dict[str, np.ndarray], file: Path, name: str, what: str, key: 
     return cols[name]
 
 
+def _row(file: Path, k: int) -> str:
+    """Data row k (0-based, the header not counted) as a message names it: with its line in a CSV."""
+    return f"data row {k}" + (f" (line {k + 2} of the file)" if file.suffix.lower() == ".csv" else "")
+
+
 def _check_finite(x: np.ndarray, file: Path, name: str, channel: str) -> None:
     bad = ~np.isfinite(x)
     if bad.any():
         raise DatasetError(
             f"{file}: column {name!r} ({channel}) has {int(bad.sum())} NaN, infinite or "
-            f"non-numeric values, the first at data row {int(np.argmax(bad))}"
+            f"non-numeric values, the first at {_row(file, int(np.argmax(bad)))}"
         )
 
 
@@ -307,14 +312,14 @@ def _time_base(cols, file: Path, name: str, scale: float, what: str, key: str, m
         k = int(np.argmax(d <= 0)) + 1
         label = f" ({what})" if what != "time" else ""
         raise DatasetError(
-            f"{file}: time column {name!r}{label} does not increase at data row {k} "
+            f"{file}: time column {name!r}{label} does not increase at {_row(file, k)} "
             f"({float(t[k]):.9g} after {float(t[k - 1]):.9g})"
         )
     step = float(np.median(d))
     if d.max() > max_gap * step:  # interpolating across a hole in the log would invent data
         k = int(np.argmax(d)) + 1
         raise DatasetError(
-            f"{file}: time column {name!r} has a gap of {d[k - 1]:.6g} before data row {k} (the median "
+            f"{file}: time column {name!r} has a gap of {d[k - 1]:.6g} before {_row(file, k)} (the median "
             f"step is {step:.6g}; dataset.max_gap={max_gap:g} steps)"
         )
     return t * scale
@@ -348,7 +353,7 @@ def channel_series(file: Path, cols: dict[str, np.ndarray], cfg: RecordingsDatas
             if pad.any() and not pad[int(np.argmax(pad)) :].all():
                 raise DatasetError(
                     f"{file}: time column {src.time!r} ({ch}'s time) has empty cells "
-                    f"before its last value (data row {int(np.argmax(pad))})"
+                    f"before its last value ({_row(file, int(np.argmax(pad)))})"
                 )
             t = _time_base(
                 {src.time: t_raw[keep]}, file, src.time, cfg.time_scale, f"{ch}'s time", "", cfg.max_gap
