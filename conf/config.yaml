@@ -38,6 +38,22 @@ hydra:
   job:
     name: motorsweep
     chdir: false
+  help:  # `--help`: Hydra's template, with the two groups its list leaves out
+    template: |-
+      ${hydra.help.header}
+      == Configuration groups ==
+      Compose your configuration from those groups (group=option)
+
+      $APP_CONFIG_GROUPS
+      hydra/launcher: local, local_submitit, slurm, slurm_cpu (hydra/launcher=local: jobs in parallel)
+      local: this machine's settings, conf/local/default.yaml (git-ignored; copy conf/local/*.example)
+
+      == Config ==
+      Override anything in the config (foo.bar=value)
+
+      $CONFIG
+
+      ${hydra.help.footer}
   run:
     dir: ${paths.root}/outputs/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
   sweep:
