@@ -1,7 +1,7 @@
 """Learning curves: validation loss against optimiser steps and wall-seconds, to choose a study budget.
 
 Trains one model per benchmark family, and DiagBiRNN-Skip with both losses, on the `cpu` dataset with
-the study's trainer (`trainer=study`: plateau schedule, early stopping) and a longer step cap, as real
+the study's trainer (`trainer=study`: cosine schedule, early stopping) and a longer step cap, as real
 runs in the MLflow experiment `curves` (so every point of the figure is a logged value); then reads their
 `val/loss` histories back and draws them (PNG + PDF) with a summary table: the best validation loss, the
 step it came at, the first step within 5 % / 2 % of it, and why the run stopped.
@@ -193,9 +193,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--dataset", default="cpu")
     p.add_argument("--models", nargs="*", default=[], help="only these model keys")
-    p.add_argument("--max-steps", type=int, default=2048, help="step cap of each curve (2x the study's)")
+    p.add_argument("--max-steps", type=int, default=2048, help="step cap of each curve (the study's is 640)")
     p.add_argument("--patience", type=int, default=None, help="early-stopping patience in epochs (study's)")
-    p.add_argument("--schedule", default=None, help="trainer.lr_schedule of the curves (study's: plateau)")
+    p.add_argument("--schedule", default=None, help="trainer.lr_schedule of the curves (study's: cosine)")
     p.add_argument("--sweep", default=None, help="with --plot-only: only runs of this sweep (e.g. claims)")
     p.add_argument("--window", type=int, default=100)
     p.add_argument("--target", default="all")

@@ -1,6 +1,7 @@
 # Fine-tuning a simulation-trained model on the sensor domain's small fine-tune split: a lower
 # learning rate and few steps (4 epochs x 32 batches of 128), so the model adapts to the sensors
-# without forgetting the dynamics it learnt in simulation.
+# without forgetting the dynamics it learnt in simulation. min_improvement is the schema's 0: any new best
+# counts as an improvement (the study asks 1 %), so a fine-tune's stop label is the stricter one.
 optimizer: adam
 lr: 5.0e-4
 weight_decay: 0.0

@@ -43,7 +43,8 @@ class TrainerConfig:
     # An epoch improves only if its validation loss is this fraction below the last improving one, for
     # early stopping and for the plateau schedule alike (0: any new best counts).
     min_improvement: float = 0.0
-    # plateau schedule: epochs without improvement before lr/10 (null: patience/2)
+    # plateau schedule: epochs without improvement tolerated, the rate cut 10x on the next one, as PyTorch's
+    # ReduceLROnPlateau counts (null: patience/2)
     lr_patience: Optional[int] = None
     # A run that reaches `epochs` has converged (stopped=plateau) when its last plateau_epochs epochs each
     # improved by less than min_improvement; otherwise its loss was still falling (stopped=epochs: the cap).

@@ -269,8 +269,8 @@ def setup(job: Job):
 
 def train(job: Job, run, model, normaliser: Normaliser, log=print) -> TrainResult:
     """Fit `model` on the train split (normalised with `normaliser`, the source run's when fine-tuning)
-    with early stopping on the whole validation loss; log each epoch and the run's costs. Raises
-    NonFiniteLoss (the caller marks the run failed)."""
+    with early stopping on the validation loss of a fixed draw of val_windows windows; log each epoch and
+    the run's costs. Raises NonFiniteLoss (the caller marks the run failed)."""
     cfg, tcfg = job.cfg, job.cfg.trainer
     # kept for the process's next job on this dataset (a sweep's worker): read-only from here on
     norm_split = {s: kept_normalised_arrays(job.dataset, s, normaliser) for s in ("train", "val")}
