@@ -13,8 +13,9 @@ nn.RNN / nn.LSTM of the benchmark's size alone (forward+backward), and DiagBiRNN
 step-by-step diagonal recurrence. Below the table: DiagBiRNN-Skip's step over (its FLOPs / Skip's FLOP/s)
 (target <= 1.1), and each RNN/LSTM model over its fused kernel alone, beside the floor of that ratio
 (the kernel's time plus the per-step head's FLOPs at SGEMM's rate: no implementation of the paper's
-model that runs PyTorch's kernel can go below it; the ReLU RNNs on an AVX2 CPU run their own recurrence,
-faster than nn.RNN's, and can).
+model that runs PyTorch's kernel can go below it; the RNNs and LSTMs on an AVX2 CPU run their own
+recurrence, faster than nn.RNN's and nn.LSTM's, and can). The LSTM rows count their head's FLOPs only, as
+the counter sees none in nn.LSTM's fused kernel.
 
 On a machine whose cores other processes share, every number moves by up to 2x from minute to minute:
 repetitions of all rows are interleaved so a load change hits them alike (each timed step right after an
@@ -38,7 +39,7 @@ import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
-from motorsweep.models import MODELS, build_model, step_head
+from motorsweep.models import MODELS, build_model, lstm, step_head
 from motorsweep.train.loop import reuse_freed_memory
 
 SGEMM_N = 2048
@@ -81,8 +82,9 @@ def fused_alone(cell: str, layers: int, x: torch.Tensor) -> Callable[[], None]:
 
 
 def flops_of(step: Callable[[], None]) -> float:
-    # the RNN/LSTM heads' plain modules, whose backward products the counter sees (the fused one is numba)
-    with FlopCounterMode(display=False) as counter, step_head.unfused():
+    # the RNN/LSTM heads' plain modules, whose backward products the counter sees (the fused one is numba);
+    # nn.LSTM's own module, whose fused kernel the counter does not see, as for the kernel-alone row
+    with FlopCounterMode(display=False) as counter, step_head.unfused(), lstm.plain():
         step()
     return float(counter.get_total_flops())
 

@@ -281,6 +281,91 @@ def test_rnn_models_give_the_same_through_nn_rnn_as_through_elman(key, monkeypat
         torch.testing.assert_close(a, r, rtol=1e-9, atol=1e-11)
 
 
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+@pytest.mark.parametrize("bidirectional", [False, True])
+@pytest.mark.parametrize("length", [1, 2, 23])
+@pytest.mark.parametrize("layers", [1, 2])
+def test_cpu_lstm_matches_nn_lstm(layers, bidirectional, length, dtype):
+    # float32 takes the vectorised tanh (a few ulps from torch's), float64 math.tanh
+    from motorsweep.models import lstm
+
+    torch.manual_seed(length)
+    net = torch.nn.LSTM(3, 12, layers, batch_first=True, bidirectional=bidirectional).to(dtype)
+    x = torch.randn(5, length, 3, dtype=dtype, requires_grad=True)
+    assert lstm.supported(net, x)
+    seed = torch.randn(5, length, 24 if bidirectional else 12, dtype=dtype)
+    tol = dict(rtol=1e-10, atol=1e-12) if dtype == torch.float64 else dict(rtol=1e-5, atol=2e-6)
+    results = []
+    for forward in (lambda: net(x)[0], lambda: lstm.time_major(net, x)):
+        net.zero_grad(set_to_none=True)
+        x.grad = None
+        out = forward()
+        out.backward(seed)
+        results.append([out.detach(), x.grad.clone()] + [p.grad.clone() for p in net.parameters()])
+    plain, fast = results
+    if length > 1:  # time-major memory under the batch-first view, as nn.LSTM's CPU output
+        assert fast[0].stride() == plain[0].stride() == (seed.shape[2], 5 * seed.shape[2], 1)
+    for a, r in zip(plain, fast, strict=True):
+        torch.testing.assert_close(a, r, **tol)
+
+
+def test_cpu_lstm_passes_gradcheck_and_repeats_its_bits():
+    from motorsweep.models import lstm
+
+    torch.manual_seed(0)
+    net = torch.nn.LSTM(3, 4, 2, batch_first=True, bidirectional=True).double()
+    x = torch.randn(3, 6, 3, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda x, *p: lstm.time_major(net, x), (x, *net.parameters()))
+    net = torch.nn.LSTM(3, 32, batch_first=True)
+    x = torch.randn(64, 50, 3)
+    runs = []
+    for _ in range(2):
+        net.zero_grad(set_to_none=True)
+        out = lstm.time_major(net, x)
+        out.square().sum().backward()
+        runs.append([out.detach()] + [p.grad.clone() for p in net.parameters()])
+    assert all(torch.equal(a, b) for a, b in zip(*runs, strict=True))
+
+
+def test_lstm_keeps_nn_lstm_where_it_does_not_apply():
+    from motorsweep.models import lstm
+
+    x = torch.randn(2, 5, 4)
+    assert not lstm.supported(torch.nn.LSTM(4, 4, 2, batch_first=True, dropout=0.5), x)  # training
+    assert lstm.supported(torch.nn.LSTM(4, 4, 2, batch_first=True, dropout=0.5).eval(), x)
+    assert not lstm.supported(torch.nn.LSTM(4, 4, batch_first=True, bias=False), x)
+    assert not lstm.supported(torch.nn.LSTM(4, 4, batch_first=True, proj_size=2), x)
+    assert not lstm.supported(torch.nn.LSTM(4, 4), x)  # time-major input
+    assert not lstm.supported(torch.nn.RNN(4, 4, batch_first=True), x)
+    assert not lstm.supported(torch.nn.LSTM(4, 4, batch_first=True), x.half())
+    with torch.no_grad():  # inference: nn.LSTM's own path is as fast
+        assert not lstm.supported(torch.nn.LSTM(4, 4, batch_first=True), x)
+    with lstm.plain():
+        assert not lstm.supported(torch.nn.LSTM(4, 4, batch_first=True), x)
+
+
+@pytest.mark.parametrize("key", ["lstm_shallow", "lstm_deep"])
+def test_lstm_models_give_the_same_through_nn_lstm_as_through_the_cpu_path(key, monkeypatch):
+    # the benchmarks' LSTMs take `lstm` on CPUs where it pays; nn.LSTM elsewhere, in inference and on CUDA
+    from motorsweep.models import build_model, lstm, recurrent
+
+    torch.manual_seed(0)
+    model = build_model({"name": key}, 31, out_channels=3).double()
+    x = torch.randn(4, 3, 31, dtype=torch.float64)
+    calls = []
+    monkeypatch.setattr(lstm, "time_major", lambda *a, f=lstm.time_major: calls.append(1) or f(*a))
+    results = []
+    for fast in (True, False):
+        monkeypatch.setattr(recurrent, "small_rnns_pay", lambda fast=fast: fast)
+        model.zero_grad(set_to_none=True)
+        out = model(x)
+        out.square().sum().backward()
+        results.append([out.detach()] + [p.grad.clone() for p in model.parameters()])
+    assert len(calls) == 1
+    for a, r in zip(*results, strict=True):
+        torch.testing.assert_close(a, r, rtol=1e-9, atol=1e-11)
+
+
 def test_the_vectorised_float32_tanh_is_within_a_few_ulps_of_float64s():
     from motorsweep.models.diag_kernels import tanh32_
 

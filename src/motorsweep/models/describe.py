@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from . import elman, step_head
+from . import elman, lstm, step_head
 from .diag_rnn import DiagBiRNN
 from .encdec import RNNSkip
 
@@ -108,7 +108,7 @@ def describe(model: nn.Module, window: int | None = None) -> list[dict]:
     was_training = model.training
     try:
         model.eval()
-        with torch.no_grad(), step_head.unfused(), elman.plain():  # the modules run, so their hooks fire
+        with torch.no_grad(), step_head.unfused(), elman.plain(), lstm.plain():  # the modules run: hooks fire
             model(x)
     finally:
         model.train(was_training)

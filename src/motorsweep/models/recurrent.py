@@ -7,13 +7,14 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from . import elman
+from . import elman, lstm
 from .isa import cpu_avx2_widest, cpu_bf16_native
 from .step_head import step_head
 
 
 def small_rnns_pay() -> bool:
-    """Whether the benchmarks' small ReLU RNNs train faster on `elman`'s path than in nn.RNN's: AVX2 CPU."""
+    """Whether the benchmarks' small RNNs and LSTMs train faster on `elman`'s and `lstm`'s paths than in
+    nn.RNN's and nn.LSTM's: measured on an AVX2 CPU (AMD's Zen 3); elsewhere PyTorch's modules run."""
     return cpu_avx2_widest()
 
 
@@ -59,6 +60,8 @@ class RecurrentNet(nn.Module):
         """The recurrent layers' output h (B, L, hidden) for x (B, L, C_in)."""
         if elman.supported(self.rnn, x) and small_rnns_pay():
             return elman.time_major(self.rnn, x)  # the layout nn.RNN gives on CPU, time-major memory
+        if lstm.supported(self.rnn, x) and small_rnns_pay():
+            return lstm.time_major(self.rnn, x)  # likewise nn.LSTM's
         cpu_autocast = x.device.type == "cpu" and torch.is_autocast_enabled("cpu")
         if isinstance(self.rnn, nn.LSTM) and cpu_autocast and not cpu_bf16_native():
             # CPU autocast sends nn.LSTM to oneDNN's bf16 LSTM, which CPUs without bf16 (AVX2 ones) lack:
