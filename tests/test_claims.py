@@ -207,6 +207,34 @@ def test_the_claims_read_the_output_protocol_table2_reads():
     assert C.model_side([multi], C.DIAG, "smape").values == {0: pytest.approx(9.0)}
 
 
+def test_a_single_output_run_still_running_leaves_the_multi_output_runs_read_by_both():
+    # the three single-output runs of seed 0, one of them still running: no finished single-output cell,
+    # so the claims and Table 2 both read the multi-output run (they decide by one rule)
+    from motorsweep.models import label
+    from motorsweep.report.tables import reads_single_output, table2
+
+    def diag_row(t):
+        i = next(i for i, r in enumerate(t.rows) if str(r[0]).startswith(label(C.DIAG)))
+        return t.rows[i][0], sorted(t.row_runs[i])
+
+    metrics = {f"{split}/{t}/{m}": 2.0 for split in ("val", "test") for t in ("i_d", "i_q", "torque")
+               for m in ("mae", "smape", "r2", "n_steps")} | {"n_params": 10.0}  # fmt: skip
+    single = [_run(i, "plateau", seed=0, target=t, metrics=metrics, status=status)
+              for i, (t, status) in enumerate((("i_d", "FINISHED"), ("i_q", "FINISHED"),
+                                               ("torque", "RUNNING")))]  # fmt: skip
+    multi = _run(5, "plateau", seed=0, metrics={k: 9.0 for k in metrics} | {
+        k: v for k, v in metrics.items() if k.endswith(("n_steps", "n_params"))})  # fmt: skip
+    assert not reads_single_output(single)
+    assert C.model_side([*single, multi], C.DIAG, "smape").values == {0: pytest.approx(9.0)}
+    name, runs = diag_row(table2([*single, multi]))
+    assert name.endswith("†") and runs == ["r5"]
+    single[2] = _run(2, "plateau", seed=0, target="torque", metrics=metrics)  # it finished
+    assert reads_single_output(single)
+    assert C.model_side([*single, multi], C.DIAG, "smape").values == {0: pytest.approx(2.0)}
+    name, runs = diag_row(table2([*single, multi]))
+    assert not name.endswith("†") and runs == ["r0", "r1", "r2"]
+
+
 def test_a_value_that_is_not_finite_gives_no_interval_and_a_dash():
     from motorsweep.report.tables import DASH, Stat, cell_text
 

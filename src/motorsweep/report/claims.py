@@ -37,6 +37,7 @@ from motorsweep.report.tables import (
     Table,
     comparable,
     finetune_selection,
+    one_protocol,
     pick_dataset,
     sig,
     to_html,
@@ -203,19 +204,6 @@ def best_window(runs: list[RunRecord], model: str) -> int | None:
         if vals:
             scores[w] = float(np.mean([v for v, _ in vals.values()]))
     return min(scores, key=lambda w: (scores[w], w)) if scores else None
-
-
-def one_protocol(runs: list[RunRecord]) -> list[RunRecord]:
-    """One model's runs of one output protocol, chosen as Table 2 chooses it: the single-output runs (one
-    model per target, the paper's protocol) when some (window, seed) has all three targets, else its
-    multi-output (target=all) runs, so that the claims and Table 2 read the same runs."""
-    have: dict[tuple, set[str]] = {}
-    for r in runs:
-        if r.target in TARGETS:
-            have.setdefault((r.window, r.seed), set()).add(r.target)
-    if any(len(targets) == len(TARGETS) for targets in have.values()):
-        return [r for r in runs if r.target in TARGETS]
-    return [r for r in runs if r.target == "all"]
 
 
 def model_side(runs: list[RunRecord], model: str, metric: str) -> SideValues:

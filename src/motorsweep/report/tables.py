@@ -502,6 +502,24 @@ def _seed_scores(cell: dict[str, Any]) -> dict[str, Any] | None:
     }
 
 
+def reads_single_output(runs: list[RunRecord]) -> bool:
+    """Whether one model's runs are read in the paper's protocol, one model per target: some (window,
+    seed) has a finished single-output run for each target. Else its multi-output (target=all) runs are
+    read. Table 2 and the claims both decide by this, so they read the same runs."""
+    have: dict[tuple, set[str]] = {}
+    for r in runs:
+        if r.target in TARGETS and r.finished:
+            have.setdefault((r.window, r.seed), set()).add(r.target)
+    return any(len(targets) == len(TARGETS) for targets in have.values())
+
+
+def one_protocol(runs: list[RunRecord]) -> list[RunRecord]:
+    """One model's runs of the output protocol it is read in (`reads_single_output`)."""
+    if reads_single_output(runs):
+        return [r for r in runs if r.target in TARGETS]
+    return [r for r in runs if r.target == "all"]
+
+
 def table2(records: list[RunRecord], loss: str = "tv_mse", dataset: str | None = None) -> Table:
     """Benchmark results: the 14 models in the paper's order (see the module docstring for the rule)."""
     scope = [
@@ -563,7 +581,7 @@ def table2(records: list[RunRecord], loss: str = "tv_mse", dataset: str | None =
                 scores = _seed_scores({"multi": c["multi"]})
                 if scores is not None:
                     candidates["multi"].setdefault(window, []).append({"seed": seed, **scores})
-        protocol = "single" if candidates["single"] else "multi"
+        protocol = "single" if reads_single_output([r for r in runs if r.model == key]) else "multi"
         chosen = candidates[protocol]
         name = label(key) + (f" {MULTI_MARK}" if protocol == "multi" and chosen else "")
         if not chosen:
