@@ -91,12 +91,14 @@ def flops(key: str, window: int, cfg) -> dict[str, float]:
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
-    from motorsweep.models import build_model, default_config, step_head
+    from motorsweep.models import build_model, default_config, lstm, step_head
     from motorsweep.signals import SAMPLE_RATE_HZ
     from motorsweep.train.evaluate import predict_experiment, scored_steps
 
     def count(fn) -> float:
-        with FlopCounterMode(display=False) as fc, step_head.unfused():  # the heads' plain modules
+        # the heads' plain modules; nn.LSTM's own, whose recurrence is counted by hand (below) in every
+        # phase, though training runs `lstm`'s path, whose matmuls the counter would see
+        with FlopCounterMode(display=False) as fc, step_head.unfused(), lstm.plain():
             fn()
         return float(fc.get_total_flops())
 

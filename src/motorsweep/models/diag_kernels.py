@@ -60,6 +60,14 @@ def tanh32(v):
     return v if abs(v) < _TINY else _rational(x)
 
 
+@numba.njit(cache=True, inline="always")
+def tanh32_lane(v):
+    """tanh32 with the clamp as selects and no small-argument branch, so a loop over it vectorises (the
+    LSTM's gates in `lstm`, `tanh32_`); the same error, 3.6e-7 (below)."""
+    x = v if v < _HI else _HI
+    return _rational(x if x > -_HI else -_HI)
+
+
 @numba.njit(cache=True, error_model="numpy")
 def tanh32_(a):
     """In place over a C-contiguous float32 array: the rational form with the clamp as selects, no
@@ -69,9 +77,7 @@ def tanh32_(a):
     tanh: 3.6e-7 absolute and relative over the whole line, small arguments included (torch's 3e-8)."""
     flat = a.reshape(a.size)
     for i in range(flat.size):
-        v = flat[i]
-        x = v if v < _HI else _HI
-        flat[i] = _rational(x if x > -_HI else -_HI)
+        flat[i] = tanh32_lane(flat[i])
 
 
 def tanh(v):

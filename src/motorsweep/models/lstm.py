@@ -31,7 +31,7 @@ from numba.extending import overload
 from torch import nn
 from torch.autograd.function import once_differentiable
 
-from .diag_kernels import _HI, _rational
+from .diag_kernels import tanh32_lane
 from .diag_rnn import numba_threads
 from .switch import Switch
 
@@ -39,25 +39,15 @@ _fast = Switch()  # off: the plain modules (`plain`)
 
 
 def _tanh(v):
-    """tanh: branch-free rational form for float32 (so loops over it vectorise), math.tanh otherwise."""
+    """tanh: `tanh32_lane` for float32 (so loops over it vectorise), math.tanh otherwise."""
     return math.tanh(v)
 
 
 @overload(_tanh)
 def _tanh_by_type(v):
     if v == types.float32:
-
-        def rational(v):
-            x = v if v < _HI else _HI
-            return _rational(x if x > -_HI else -_HI)
-
-        return rational
+        return lambda v: tanh32_lane(v)
     return lambda v: math.tanh(v)
-
-
-@numba.njit(cache=True, inline="always")
-def _sigmoid(v, half):
-    return half + half * _tanh(half * v)
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")

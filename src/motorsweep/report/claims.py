@@ -419,7 +419,9 @@ def claims(
 def finetune_rows(records: list[RunRecord]) -> list[ClaimRow]:
     """C4: fine-tuned (init_from set) vs simulation-trained weights scored as they are (mode=evaluate) on
     the sensor domain's test split, paired by seed. `records`: what `comparable_runs` kept, whose sensor
-    runs are Table 4's selection (`finetune_selection`: one window, one dataset, paired by source run)."""
+    runs are Table 4's selection (`finetune_selection`: one window, one dataset, paired by source run).
+    The simulation-trained side's runs only score their source's weights, so none is capped; the source's
+    own stop is not counted either: C4 asks whether fine-tuning improves the model it starts from."""
     sensor = [r for r in records if r.model == DIAG and r.sensor]
     evaluated = _newest(r for r in sensor if r.mode == "evaluate")
     tuned = _newest(r for r in sensor if r.mode == "train" and r.init_from)
