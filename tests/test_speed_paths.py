@@ -259,16 +259,18 @@ def test_elman_keeps_nn_rnn_where_it_does_not_apply():
         assert not elman.supported(torch.nn.RNN(4, 4, batch_first=True), x)
 
 
-@pytest.mark.parametrize("key", ["rnn_shallow", "rnn_deep"])
-def test_rnn_models_give_the_same_through_nn_rnn_as_through_elman(key, monkeypatch):
-    # the benchmarks' ReLU RNNs take `elman` on CPUs where it pays; nn.RNN elsewhere and on CUDA
-    from motorsweep.models import build_model, elman, recurrent
+@pytest.mark.parametrize("key", ["rnn_shallow", "rnn_deep", "lstm_shallow", "lstm_deep"])
+def test_recurrent_models_give_the_same_through_pytorchs_modules_as_through_their_cpu_paths(key, monkeypatch):
+    # the benchmarks' ReLU RNNs take `elman` and their LSTMs `lstm` on CPUs where it pays; nn.RNN and
+    # nn.LSTM elsewhere and on CUDA (and nn.LSTM in inference)
+    from motorsweep.models import build_model, elman, lstm, recurrent
 
+    path = elman if key.startswith("rnn") else lstm
     torch.manual_seed(0)
     model = build_model({"name": key}, 31, out_channels=3).double()
     x = torch.randn(4, 3, 31, dtype=torch.float64)
     calls = []
-    monkeypatch.setattr(elman, "time_major", lambda *a, f=elman.time_major: calls.append(1) or f(*a))
+    monkeypatch.setattr(path, "time_major", lambda *a, f=path.time_major: calls.append(1) or f(*a))
     results = []
     for fast in (True, False):
         monkeypatch.setattr(recurrent, "small_rnns_pay", lambda fast=fast: fast)
@@ -342,28 +344,6 @@ def test_lstm_keeps_nn_lstm_where_it_does_not_apply():
         assert not lstm.supported(torch.nn.LSTM(4, 4, batch_first=True), x)
     with lstm.plain():
         assert not lstm.supported(torch.nn.LSTM(4, 4, batch_first=True), x)
-
-
-@pytest.mark.parametrize("key", ["lstm_shallow", "lstm_deep"])
-def test_lstm_models_give_the_same_through_nn_lstm_as_through_the_cpu_path(key, monkeypatch):
-    # the benchmarks' LSTMs take `lstm` on CPUs where it pays; nn.LSTM elsewhere, in inference and on CUDA
-    from motorsweep.models import build_model, lstm, recurrent
-
-    torch.manual_seed(0)
-    model = build_model({"name": key}, 31, out_channels=3).double()
-    x = torch.randn(4, 3, 31, dtype=torch.float64)
-    calls = []
-    monkeypatch.setattr(lstm, "time_major", lambda *a, f=lstm.time_major: calls.append(1) or f(*a))
-    results = []
-    for fast in (True, False):
-        monkeypatch.setattr(recurrent, "small_rnns_pay", lambda fast=fast: fast)
-        model.zero_grad(set_to_none=True)
-        out = model(x)
-        out.square().sum().backward()
-        results.append([out.detach()] + [p.grad.clone() for p in model.parameters()])
-    assert len(calls) == 1
-    for a, r in zip(*results, strict=True):
-        torch.testing.assert_close(a, r, rtol=1e-9, atol=1e-11)
 
 
 def test_the_vectorised_float32_tanh_is_within_a_few_ulps_of_float64s():

@@ -85,11 +85,24 @@ def tanh(v):
     return math.tanh(v)
 
 
-@overload(tanh)
-def _tanh_by_type(v):
-    if v == types.float32:
-        return lambda v: tanh32(v)
-    return lambda v: math.tanh(v)
+def tanh_lane(v):
+    """tanh32_lane for float32, math.tanh otherwise: for loops that must vectorise (`lstm`'s gates)."""
+    return math.tanh(v)
+
+
+def _float32_as(f32):
+    """An overload: `f32` for a float32 argument, math.tanh (float64: exact, for gradcheck) otherwise."""
+
+    def by_type(v):
+        if v == types.float32:
+            return lambda v: f32(v)
+        return lambda v: math.tanh(v)
+
+    return by_type
+
+
+overload(tanh)(_float32_as(tanh32))
+overload(tanh_lane)(_float32_as(tanh32_lane))
 
 
 @numba.njit(cache=True, parallel=True)

@@ -21,33 +21,17 @@ gradient): 1.44x (one layer) and 1.29x (two) faster than nn.LSTM at 1 thread, 1.
 
 from __future__ import annotations
 
-import math
-
 import numba
 import numpy as np
 import torch
-from numba import types
-from numba.extending import overload
 from torch import nn
 from torch.autograd.function import once_differentiable
 
-from .diag_kernels import tanh32_lane
+from .diag_kernels import tanh_lane as _tanh
 from .diag_rnn import numba_threads
 from .switch import Switch
 
 _fast = Switch()  # off: the plain modules (`plain`)
-
-
-def _tanh(v):
-    """tanh: `tanh32_lane` for float32 (so loops over it vectorise), math.tanh otherwise."""
-    return math.tanh(v)
-
-
-@overload(_tanh)
-def _tanh_by_type(v):
-    if v == types.float32:
-        return lambda v: tanh32_lane(v)
-    return lambda v: math.tanh(v)
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
