@@ -80,7 +80,7 @@ def test_table2_leaves_out_runs_scored_with_other_eval_settings_or_steps(store):
         in notes
     )
     assert "eval.margin, eval.step, eval.max_experiments" not in t2.caption  # the rule reads as prose
-    assert "equal eval settings (margin, step, max_experiments)" in t2.caption
+    assert "equal eval settings (margin, step, max_experiments, and the signal-complexity" in t2.caption
     assert "Precision (device/autocast dtype): cpu/fp32." in t2.caption
 
 
@@ -246,6 +246,28 @@ def test_table3_and_c3_leave_out_the_raw_tv_formula_runs(store):
     c3 = [r for r in claims.claims(records, notes=notes) if r.claim == "C3" and r.metric == "mae"][0]
     assert c3.n_seeds == 3 and c3.mean_a == pytest.approx(np.mean(want), rel=1e-12)
     assert any("loss.floor=0" in n for n in notes.notes)
+
+
+def test_c3_leaves_out_runs_scored_with_another_signal_complexity_window(store):
+    # the top-quartile-SC SMAPE reads eval.sc_window/sc_stride: a run scored with other ones is not
+    # comparable there; at their defaults they are no setting, so existing runs keep their settings
+    from motorsweep.report import claims
+
+    assert not [k for k in config.run_settings(compose_run([]), "cpu/fp32") if k.startswith("eval.sc")]
+    assert config.run_settings(compose_run(["eval.sc_window=50", "eval.sc_stride=1"]), "cpu/fp32")[
+        "eval.sc_window"] == 50  # fmt: skip
+    for seed in (0, 1, 2):
+        for loss in ("mse", "tv_mse"):
+            store.run(DIAG, 100, "all", seed, loss=loss, sweep="claims", tags=settings())
+    for seed in (0, 1):  # later: the TV side rescored on shorter SC windows, under the same names
+        store.run(DIAG, 100, "all", seed, loss="tv_mse", sweep="claims",
+                  tags=settings("eval.sc_window=50", "eval.sc_stride=1"))  # fmt: skip
+    notes = claims.claims_table([])
+    rows = claims.claims(load_runs(store.uri).records, notes=notes)
+    c3 = [r for r in rows if r.claim == "C3" and r.metric == "mae"][0]
+    want = np.mean([known(DIAG, 100, t, s)[f"test/{t}/mae"] for t in TARGETS for s in (0, 1, 2)])
+    assert c3.n_seeds == 3 and c3.mean_a == pytest.approx(want, rel=1e-12)  # the default-scored runs
+    assert any("eval.sc_window=50" in n for n in notes.notes), notes.notes
 
 
 def test_runs_on_another_folder_of_a_dataset_name_are_left_out(store):

@@ -470,12 +470,17 @@ def config_hash(cfg: dict, resolved: dict[str, Any] | None = None) -> str:
 _TABLE_AXES = ("model", "window", "target", "seed", "init_from", "loss", "mode", "dataset")
 # Settings that change how a split is scored but not the weights; eval.splits only says which are.
 SCORING_KEYS = ("margin", "step", "max_experiments")
+# The signal-complexity windows shape the top-quartile-SC SMAPE (a claim's metric) and the SC figures:
+# kept where they differ from the schema's defaults, so runs of the defaults keep the settings they had.
+SC_KEYS = ("sc_window", "sc_stride")
 
 
 def run_settings(cfg: dict, precision: str, dataset_folder: str | None = None) -> dict[str, Any]:
     """The settings a table holds equal between the runs it compares, as a flat {dotted key: value}.
 
-    "eval.margin", "eval.step", "eval.max_experiments": how the splits were scored; "trainer.*" (less
+    "eval.margin", "eval.step", "eval.max_experiments": how the splits were scored, and "eval.sc_window",
+    "eval.sc_stride" where they differ from their defaults (the top-quartile-SC SMAPE and the SC figures
+    read them); "trainer.*" (less
     the keys that do not shape numbers): how the weights were trained; "precision": e.g. "cpu/fp32",
     "cuda/bf16". Every other shaping key that is not a table axis (model, window, target, seed,
     init_from, loss, mode, dataset) is kept too under its dotted name (e.g. "debug.nan_at_step"), and
@@ -503,7 +508,12 @@ def run_settings(cfg: dict, precision: str, dataset_folder: str | None = None) -
         if variant:
             walk(variant, group)
     for k in [k for k in flat if k.startswith("eval.") and k.split(".", 1)[1] not in SCORING_KEYS]:
-        del flat[k]  # the SC window, figure span, splits list: not the table's numbers
+        del flat[k]  # the figure span, the splits list, the SC windows at their defaults: no table's numbers
+    sc_defaults = EvalConfig()
+    for k in SC_KEYS:
+        value = (cfg.get("eval") or {}).get(k)
+        if value is not None and value != getattr(sc_defaults, k):
+            flat[f"eval.{k}"] = value
     if cfg.get("mode") == "evaluate":  # scores given weights: the trainer preset shapes nothing
         flat = {k: v for k, v in flat.items() if not k.startswith("trainer.")}
     flat["precision"] = precision

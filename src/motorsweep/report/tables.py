@@ -18,10 +18,11 @@ Of several finished runs of one configuration (model, window, loss, target, seed
 Comparability (every table, also written into its caption): cells are compared only when their runs
 were scored the same way and trained the same way: equal settings (the run's `motorsweep.settings`
 tag: the configuration less model, window, target, seed, init_from, loss, mode and dataset, i.e.
-eval.margin/step/max_experiments, every shaping trainer key, precision such as "cpu/fp32") and equal
-`{split}/n_steps` on the splits the table reads. Of several settings in scope the one most finished
-runs share counts (ties: the newest run's); the others are left out and counted in a note that names
-the setting that differs. CPU fp32 and GPU bf16 runs are never mixed.
+eval.margin/step/max_experiments, eval.sc_window/sc_stride where not at their defaults, every shaping
+trainer key, precision such as "cpu/fp32") and equal `{split}/n_steps` on the splits the table reads.
+Of several settings in scope the one most finished runs share counts (ties: the newest run's); the
+others are left out and counted in a note that names the setting that differs. CPU fp32 and GPU bf16
+runs are never mixed.
 """
 
 from __future__ import annotations
@@ -359,7 +360,8 @@ def latest(records: list[RunRecord], key: Callable[[RunRecord], Any]) -> tuple[l
 
 COMPARABLE_RULE = (
     "Cells compared only when scored and trained alike: equal eval settings (margin, step, "
-    "max_experiments), equal numbers of scored steps ({split}/n_steps), equal trainer settings and "
+    "max_experiments, and the signal-complexity window and stride where set away from 100 and 10), "
+    "equal numbers of scored steps ({split}/n_steps), equal trainer settings and "
     "precision (the run's motorsweep.settings tag: its configuration less model, window, target, seed, "
     "init_from, loss, mode and dataset, but with the model and loss options that differ from their "
     "defaults and the dataset's folder)."
