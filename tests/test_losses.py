@@ -99,6 +99,23 @@ def test_multichannel_averages_over_samples_and_channels():
     assert close(tv_mse(pred, y, floor=0.0, normalise=False), raw)
 
 
+def test_per_target_normalises_each_channel_apart():
+    # two channels, the second with 10x the first's TV and 2x its errors: normalised together the second
+    # weighs 10x the first (a multi-output model's targets weighed against each other); per target each
+    # channel's weights have mean 1, so the channels weigh equally, as in mse
+    y = torch.cat([Y, 10 * Y], dim=1)  # (3, 2, 4)
+    pred = y + torch.cat([E, 2 * E], dim=1)
+    one = float(tv_mse(PRED, Y, floor=0.0))  # channel 1 alone; channel 2 alone is 4x that
+    assert close(tv_mse(pred, y, floor=0.0, per_target=True), (one + 4 * one) / 2)
+    assert close(tv_mse(pred, y, floor=0.0), 41 / 11 * one)  # (w + 10 w * 4) / (w + 10 w)
+    assert close(tv_mse(PRED, Y, per_target=True), float(tv_mse(PRED, Y)))  # one channel: no change
+    from motorsweep.losses import loss_sums, whole_set_value
+
+    num, den = loss_sums(make_loss({"name": "tv_mse", "floor": 0.0, "per_target": True}))(pred, y)
+    assert num.shape == den.shape == (2,)
+    assert whole_set_value(num.numpy(), den.numpy()) == pytest.approx(2.5 * one, rel=1e-12)
+
+
 def test_middle_value_mode():
     # pred (B, C) is compared with y[..., W//2] = index 2 for W = 4: flat 0.5, ramp 0.2, step 1.0;
     # the weight is still the whole window's TV (0, 0.3, 1).
@@ -162,9 +179,9 @@ def test_yaml_configs_are_the_defaults():
     for name, cls in (("mse", MSEConfig), ("tv_mse", TVMSEConfig)):
         cfg = OmegaConf.load(CONF_DIR / "loss" / f"{name}.yaml")
         assert loss_config(cfg) == loss_config({"name": name}) and isinstance(loss_config(cfg), cls)
-    assert loss_config({"name": "tv_mse", "floor": 0.5}) == TVMSEConfig("tv_mse", 0.5, True)
+    assert loss_config({"name": "tv_mse", "floor": 0.5}) == TVMSEConfig("tv_mse", 0.5, True, False)
     fn = make_loss(OmegaConf.load(CONF_DIR / "loss" / "tv_mse.yaml"))
-    assert fn.func is tv_mse and fn.keywords == {"floor": 0.01, "normalise": True}
+    assert fn.func is tv_mse and fn.keywords == {"floor": 0.01, "normalise": True, "per_target": False}
     raw = make_loss({"name": "tv_mse", "floor": 0, "normalise": False})
     assert close(raw(PRED, Y), (0.0 + 0.003 + 0.0625) / 3)
 

@@ -218,6 +218,18 @@ def test_the_settings_name_a_model_or_loss_variant_and_not_the_defaults():
     assert raw["loss.floor"] == 0 and raw["loss.normalise"] is False
     per_direction = config.run_settings(compose_run(["model.diag_shared=false"]), "cpu/fp32")
     assert per_direction["model.diag_shared"] is False
+    # an option added later: at its default not in a run's identity (earlier runs keep theirs), when set
+    # a variant and another identity
+    tv = compose_run(["loss=tv_mse"])
+    assert tv["loss"]["per_target"] is False
+    earlier = {**tv, "loss": {k: v for k, v in tv["loss"].items() if k != "per_target"}}
+    assert config.config_hash(tv) == config.config_hash(earlier)
+    apart = compose_run(["loss=tv_mse", "loss.per_target=true"])
+    assert config.config_hash(apart) != config.config_hash(tv)
+    assert config.run_settings(apart, "cpu/fp32")["loss.per_target"] is True
+    from motorsweep.losses import make_loss
+
+    assert make_loss(apart["loss"]).keywords["per_target"] is True
     # another model or loss by name is a table axis, not a setting
     assert config.run_settings(compose_run(["model=cnn_deep", "loss=mse"]), "cpu/fp32") == default
     assert config.run_settings(compose_run([]), "cpu/fp32", "cpu-0123456789ab")["dataset.folder"] == (
@@ -246,6 +258,29 @@ def test_table3_and_c3_leave_out_the_raw_tv_formula_runs(store):
     c3 = [r for r in claims.claims(records, notes=notes) if r.claim == "C3" and r.metric == "mae"][0]
     assert c3.n_seeds == 3 and c3.mean_a == pytest.approx(np.mean(want), rel=1e-12)
     assert any("loss.floor=0" in n for n in notes.notes)
+
+
+def test_table3_and_c3_compare_a_tv_variant_with_mse(store):
+    # an experiment of TV-weighted runs normalised per target against plain MSE: the variant is the TV
+    # side's own setting, so the two sides pair up (named in a note); one default TV run among them is
+    # the TV side's minority and left out
+    from motorsweep.report import claims
+
+    for seed in (0, 1, 2):
+        store.run(DIAG, 100, "all", seed, loss="mse", sweep="claims", tags=settings("loss=mse"))
+        store.run(DIAG, 100, "all", seed, loss="tv_mse", sweep="claims",
+                  tags=settings("loss=tv_mse", "loss.per_target=true"))  # fmt: skip
+    store.run(DIAG, 100, "all", 0, loss="tv_mse", sweep="claims", tags=settings("loss=tv_mse"))
+    records = load_runs(store.uri).records
+    t3 = table3(records)
+    assert [row[1] for row in t3.rows] == [3, 3, 3] and [row[5] for row in t3.rows] == [3, 3, 3]
+    notes = " ".join(t3.notes)
+    assert "The TV-weighted MSE runs were trained with loss.per_target=True." in notes
+    assert "tv_mse: 1 finished run not comparable left out" in notes and "unrecorded" not in t3.caption
+    cnotes = claims.claims_table([])
+    c3 = [r for r in claims.claims(records, notes=cnotes) if r.claim == "C3" and r.metric == "mae"][0]
+    assert c3.n_seeds == 3
+    assert any("trained with loss.per_target=True" in n for n in cnotes.notes), cnotes.notes
 
 
 def test_c3_leaves_out_runs_scored_with_another_signal_complexity_window(store):

@@ -7,3 +7,7 @@ floor: 0.01
 # Divide the weights by their batch mean (detached), so the loss has mse's scale and the same
 # learning rate works for both losses.
 normalise: true
+# Normalise each output channel's weights by their own mean: a multi-output model (target=all) then
+# weighs its targets as mse does, and the TV weighting acts within each target (a one-target model is
+# the same either way). false: normalised over samples and targets together, as the formula reads.
+per_target: false

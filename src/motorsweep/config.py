@@ -442,6 +442,22 @@ def _shaped(cfg: dict, drop: tuple[str, ...]) -> dict:
     return shaped
 
 
+# Options added after runs were made: at these values (what every earlier run ran with) they are left out
+# of a run's identity, so the runs made before the option keep theirs and are skipped as done.
+_LATER_OPTIONS = {"loss.per_target": False}
+
+
+def _without_later_defaults(shaped: dict) -> dict:
+    for dotted, value in _LATER_OPTIONS.items():
+        *parents, leaf = dotted.split(".")
+        node = shaped
+        for p in parents:
+            node = node.get(p, {}) if isinstance(node, dict) else {}
+        if isinstance(node, dict) and leaf in node and node[leaf] == value:
+            del node[leaf]
+    return shaped
+
+
 def _digest(obj: Any) -> str:
     blob = json.dumps(obj, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
@@ -456,7 +472,7 @@ def config_hash(cfg: dict, resolved: dict[str, Any] | None = None) -> str:
     retraining the source model makes a new identity; every other entry is one more field of the hash
     (None entries are left out, so adding a field later keeps the identities that do not set it).
     """
-    shaped = _shaped(cfg, _UNSHAPING)
+    shaped = _without_later_defaults(_shaped(cfg, _UNSHAPING))
     extra = {k: v for k, v in (resolved or {}).items() if v is not None}
     if "init_from" in extra:
         shaped["init_from"] = extra.pop("init_from")

@@ -19,6 +19,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import torch
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
@@ -102,7 +103,11 @@ def mse(pred: torch.Tensor, y_window: torch.Tensor) -> torch.Tensor:
 
 
 def tv_mse(
-    pred: torch.Tensor, y_window: torch.Tensor, floor: float = 0.01, normalise: bool = True
+    pred: torch.Tensor,
+    y_window: torch.Tensor,
+    floor: float = 0.01,
+    normalise: bool = True,
+    per_target: bool = False,
 ) -> torch.Tensor:
     """Total-variation-weighted MSE (the paper's TV-WeightMSE, with a floor and a weight normalisation).
 
@@ -113,6 +118,7 @@ def tv_mse(
                = (pred_ic - y_ic,W//2)**2                     middle value: the single predicted point
         w_ic   = max(tv_ic, floor)
         w_ic  /= mean_{i,c}(w_ic)                             only if ``normalise`` (a detached constant)
+               or mean_i(w_ic)                               with ``per_target``: each channel apart
         loss   = mean_{i,c}(w_ic * se_ic)
 
     The paper's formula is ``(1/N) sum_i TV_i * (1/T) sum_t (y_i,t - yhat_i,t)**2``: that is
@@ -131,6 +137,11 @@ def tv_mse(
       weighting of the paper while the loss keeps the scale of ``mse`` (for equal weights it *is* mse).
       The mean is over all samples and channels of the batch, as in the formula.  If every weight is 0
       (``floor=0`` and a batch of flat windows) the loss is 0, as in the raw formula.
+    * ``per_target = False``: a multi-output model (``target=all``) then also weights its targets against
+      each other by their mean TV (on the ``cpu`` set's training windows i_d 0.55, i_q 1.28, torque 1.18
+      of the mean), which the paper's protocol, one model per target, never does.  ``per_target=True``
+      normalises each output channel's weights by their own batch mean: the targets weigh as in ``mse``
+      and the TV weighting acts within each target only.  A single-output model is the same either way.
 
     The weights depend only on the target and are detached: gradients flow to ``pred`` only.
 
@@ -145,7 +156,8 @@ def tv_mse(
         weight = total_variation(y_window.detach().to(dtype=pred.dtype)).clamp_min(floor)
         if normalise:
             # clamp: an all-zero batch (floor 0) keeps weights 0 instead of 0/0 = NaN.
-            weight = weight / weight.mean().clamp_min(torch.finfo(weight.dtype).tiny)
+            mean = weight.mean(0, keepdim=True) if per_target else weight.mean()
+            weight = weight / mean.clamp_min(torch.finfo(weight.dtype).tiny)
     return (weight * se).mean()
 
 
@@ -164,16 +176,23 @@ def mse_sums(pred: torch.Tensor, y_window: torch.Tensor) -> tuple[torch.Tensor, 
 
 
 def tv_mse_sums(
-    pred: torch.Tensor, y_window: torch.Tensor, floor: float = 0.01, normalise: bool = True
+    pred: torch.Tensor,
+    y_window: torch.Tensor,
+    floor: float = 0.01,
+    normalise: bool = True,
+    per_target: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``(sum of w * se, sum of w)`` with ``normalise``, else ``(sum of w * se, count)``: summed over
-    batches and divided once, the `tv_mse` of the whole set, ``sum w*se / sum w``.
+    batches and divided once, the `tv_mse` of the whole set, ``sum w*se / sum w``; with ``per_target``
+    both per output channel, (C,), and the whole set's value the mean over channels of their ratios.
 
     A batch's `tv_mse` divides by that batch's mean weight, so the mean of batch values weights a calm
     stretch of validation windows like a transient-rich one; these sums do not."""
     se = _per_sample_se(pred, _aligned_target(pred, y_window))
     with torch.no_grad():
         weight = total_variation(y_window.detach().to(dtype=pred.dtype)).clamp_min(floor)
+    if normalise and per_target:
+        return (weight * se).sum(0), weight.sum(0)
     den = weight.sum() if normalise else torch.tensor(float(se.numel()), dtype=se.dtype, device=se.device)
     return (weight * se).sum(), den
 
@@ -188,9 +207,11 @@ def loss_sums(loss_fn: LossFn) -> LossSums | None:
     return None
 
 
-def whole_set_value(numerator: float, denominator: float) -> float:
-    """numerator / denominator of `loss_sums` totals; 0 when every weight is 0 (as the batch formula)."""
-    return numerator / denominator if denominator > 0 else 0.0
+def whole_set_value(numerator, denominator) -> float:
+    """numerator / denominator of `loss_sums` totals; 0 when every weight is 0 (as the batch formula).
+    Per-channel totals ((C,) arrays): the mean over channels of their ratios."""
+    num, den = np.atleast_1d(np.asarray(numerator, float)), np.atleast_1d(np.asarray(denominator, float))
+    return float(np.mean([n / d if d > 0 else 0.0 for n, d in zip(num, den, strict=True)]))
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -216,6 +237,7 @@ class TVMSEConfig:
     name: str
     floor: float  # lower bound of a window's TV weight, normalised target units
     normalise: bool  # divide the weights by their batch mean (loss keeps mse's scale)
+    per_target: bool  # normalise each output channel apart (multi-output models)
 
 
 @dataclass(frozen=True)

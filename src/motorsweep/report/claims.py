@@ -35,8 +35,9 @@ from motorsweep.models import MODELS, label
 from motorsweep.report.collect import RunRecord
 from motorsweep.report.tables import (
     Table,
-    comparable,
+    comparable_across_losses,
     finetune_selection,
+    loss_options,
     one_protocol,
     pick_dataset,
     sig,
@@ -346,7 +347,11 @@ def comparable_runs(records: list[RunRecord], dataset: str | None, notes: Table)
     dataset, ds_note = pick_dataset(sim, dataset)
     if ds_note:
         notes.note(ds_note)
-    sim = comparable(notes, [r for r in sim if r.dataset == dataset], ("val", "test"), who="simulation")
+    sim = comparable_across_losses(notes, [r for r in sim if r.dataset == dataset], ("val", "test"),
+                                   who="simulation")
+    variant = loss_options(r for r in sim if r.loss == "tv_mse")
+    if variant:
+        notes.note(f"The TV-weighted MSE runs compared were trained with {variant}.")
     # C4 fine-tunes the DiagBiRNN-Skip that C1 and C3 compare: the sensor runs at its window, paired by
     # source run as Table 4 pairs them
     diag = one_protocol(_newest(r for r in sim if r.loss == "tv_mse" and r.model == DIAG))

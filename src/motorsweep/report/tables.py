@@ -396,13 +396,15 @@ def comparable(
 
     counts = Counter(key_of(r) for r in finished)
     order = list(dict.fromkeys(key_of(r) for r in finished))  # newest first
-    # runs logged before settings were recorded ({}) are the reference only when no run has settings
-    ref = max(order, key=lambda k: (k != "{}", counts[k], -order.index(k)))
+    # runs logged before settings were recorded are the reference only when no run has settings (a run
+    # that has them may still pick none: the loss options of a default loss)
+    recorded = {key_of(r) for r in finished if r.settings}
+    ref = max(order, key=lambda k: (k in recorded, counts[k], -order.index(k)))
     ref_settings = json.loads(ref)
     prefix = f"{who}: " if who else ""
     differs: Counter[str] = Counter()
     for r in finished:
-        if key_of(r) == "{}" != ref:
+        if not r.settings and key_of(r) != ref:
             differs["no settings recorded (logged by an older motorsweep; run its configuration again)"] += 1
         elif key_of(r) != ref:
             mine = picked(r)
@@ -425,7 +427,8 @@ def comparable(
             f"{prefix}{len(other)} finished run(s) scored on another number of {split} steps left out "
             f"({listed} where this table has {int(ref_steps)})."
         )
-    t.extra.setdefault("precision", set()).add(ref_settings.get("precision", "unrecorded"))
+    if keys("precision"):
+        t.extra.setdefault("precision", set()).add(ref_settings.get("precision", "unrecorded"))
     return kept
 
 
@@ -434,6 +437,32 @@ TABLE4_RULE = (
     "weights of one precision; the fine-tuned runs also share their trainer settings (an evaluation run "
     "trains nothing)."
 )
+
+
+def _loss_option(key: str) -> bool:
+    return key.startswith("loss.")
+
+
+def comparable_across_losses(
+    t: Table, records: list[RunRecord], splits: Iterable[str], who: str = ""
+) -> list[RunRecord]:
+    """`comparable` for cells that differ by loss (Table 3, the claims): every setting but the loss's
+    options agrees across the losses, and within each loss its options agree too (of several, the one
+    most runs share), so a loss variant (`loss.floor=0`) never passes for its name's default, yet can be
+    compared with another loss (`loss.per_target=true` against `mse`)."""
+    kept = comparable(t, records, splits, keys=lambda key: not _loss_option(key), who=who)
+    out: list[RunRecord] = []
+    for loss in sorted({r.loss for r in kept}, key=str):
+        side = f"{who}, {loss}" if who else str(loss)
+        out += comparable(t, [r for r in kept if r.loss == loss], (), keys=_loss_option, who=side)
+    return out
+
+
+def loss_options(runs: Iterable[RunRecord]) -> str:
+    """The loss options away from their defaults that `runs` (one loss, made uniform by
+    `comparable_across_losses`) were trained with, as "loss.per_target=True"; "" for the defaults."""
+    options = {k: v for r in runs if r.finished for k, v in r.settings.items() if _loss_option(k)}
+    return ", ".join(f"{k}={v}" for k, v in sorted(options.items()))
 
 
 def precision_caption(t: Table, rule: str = COMPARABLE_RULE) -> None:
@@ -705,12 +734,15 @@ def table3(records: list[RunRecord], window: int = 100, dataset: str | None = No
         ["Quantity", *cols, *cols],
         groups=[("", 1), ("MSE loss", 4), ("TV-weighted MSE loss", 4)],
     )
-    both = comparable(t, pool, ("test",))
+    both = comparable_across_losses(t, pool, ("test",))
     groups = {
         "MSE loss": [r for r in both if r.loss == "mse"],
         "TV-weighted MSE loss": [r for r in both if r.loss == "tv_mse"],
     }
     used = _per_target(t, groups, "run the `loss` sweep")
+    variant = loss_options(r for runs in used.values() for r in runs if r.loss == "tv_mse")
+    if variant:
+        t.note(f"The TV-weighted MSE runs were trained with {variant}.")
     status_notes(t, pool)
     if ds_note:
         t.note(ds_note)

@@ -161,8 +161,8 @@ def mean_loss(model, loss_fn, loader, device, dtype: torch.dtype | None = None) 
         if sums is None:
             num, den = num + float(loss_fn(pred, y)) * len(x), den + len(x)
         else:
-            n, d = sums(pred, y)
-            num, den = num + float(n), den + float(d)
+            n, d = sums(pred, y)  # 0-d, or (C,) per output channel (tv_mse per_target)
+            num, den = num + n.double().cpu().numpy(), den + d.double().cpu().numpy()
     return whole_set_value(num, den)
 
 
