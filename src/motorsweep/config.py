@@ -496,8 +496,8 @@ def run_settings(cfg: dict, precision: str, dataset_folder: str | None = None) -
 
     "eval.margin", "eval.step", "eval.max_experiments": how the splits were scored, and "eval.sc_window",
     "eval.sc_stride" where they differ from their defaults (the top-quartile-SC SMAPE and the SC figures
-    read them); "trainer.*" (less
-    the keys that do not shape numbers): how the weights were trained; "precision": e.g. "cpu/fp32",
+    read them); "trainer.*" (less the keys that do not shape numbers): how the weights were trained;
+    "precision": e.g. "cpu/fp32",
     "cuda/bf16". Every other shaping key that is not a table axis (model, window, target, seed,
     init_from, loss, mode, dataset) is kept too under its dotted name (e.g. "debug.nan_at_step"), and
     so are the model and loss options that differ from their name's defaults ("loss.floor",
