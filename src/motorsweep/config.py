@@ -429,15 +429,20 @@ def resolved(cfg: DictConfig) -> dict:
     return out
 
 
+def _parent(node: Any, dotted: str) -> tuple[dict | None, str]:
+    """The mapping that holds `dotted`'s last key inside `node` (None where the path breaks), and that key."""
+    *parents, leaf = dotted.split(".")
+    for p in parents:
+        node = node.get(p, {}) if isinstance(node, dict) else {}
+    return (node if isinstance(node, dict) else None), leaf
+
+
 def _shaped(cfg: dict, drop: tuple[str, ...]) -> dict:
     """A JSON-clean deep copy of `cfg` without the dotted keys in `drop`."""
     shaped = json.loads(json.dumps(cfg, sort_keys=True, default=str))
     for dotted in drop:
-        node = shaped
-        *parents, leaf = dotted.split(".")
-        for p in parents:
-            node = node.get(p, {}) if isinstance(node, dict) else {}
-        if isinstance(node, dict):
+        node, leaf = _parent(shaped, dotted)
+        if node is not None:
             node.pop(leaf, None)
     return shaped
 
@@ -449,11 +454,8 @@ _LATER_OPTIONS = {"loss.per_target": False}
 
 def _without_later_defaults(shaped: dict) -> dict:
     for dotted, value in _LATER_OPTIONS.items():
-        *parents, leaf = dotted.split(".")
-        node = shaped
-        for p in parents:
-            node = node.get(p, {}) if isinstance(node, dict) else {}
-        if isinstance(node, dict) and leaf in node and node[leaf] == value:
+        node, leaf = _parent(shaped, dotted)
+        if node is not None and leaf in node and node[leaf] == value:
             del node[leaf]
     return shaped
 
