@@ -85,3 +85,31 @@ def test_an_sc_smape_figure_says_whether_it_had_no_runs_or_runs_without_the_pair
     missing = {f.key: f.missing for f in report.figures}
     assert missing["fig_sc_smape_loss"].startswith("no runs with SC-SMAPE pairs; ")
     assert missing["fig_sc_smape_finetune"].startswith("no runs yet; run the `finetune` sweep")
+
+
+def test_an_sc_smape_column_compares_one_seed_the_groups_share(tmp_path):
+    """TV-weighted MSE ran seeds 0 and 1, MSE seeds 1 and 2: both rows draw seed 1, not each its lowest."""
+    store = Store(sqlite_store(tmp_path / "mlflow.db"))
+    ids = {}
+    for loss, seeds in (("tv_mse", (0, 1)), ("mse", (1, 2))):
+        for seed in seeds:
+            sc = np.linspace(0, 10, 50)
+            art = _npz(tmp_path / f"{loss}{seed}", "sc_smape_test.npz", **{"i_d/sc": sc, "i_d/smape": sc})
+            ids[loss, seed] = store.run("encdec_diag_birnn_skip", 100, "i_d", seed, loss=loss, sweep="loss",
+                                        artifacts=[("eval", art)])
+    fig = next(f for f in build_report(load_runs(store.uri), tmp_path / "rep").figures
+               if f.key == "fig_sc_smape_loss")
+    assert sorted(fig.run_ids) == sorted([ids["tv_mse", 1], ids["mse", 1]])
+    assert not any("different seeds" in n for n in fig.notes)
+
+    # no seed in common: each row its lowest, and the note says the seeds differ
+    store2 = Store(sqlite_store(tmp_path / "two.db"))
+    for loss, seed in (("tv_mse", 0), ("mse", 2)):
+        sc = np.linspace(0, 10, 50)
+        art = _npz(tmp_path / "b" / f"{loss}{seed}", "sc_smape_test.npz", **{"i_d/sc": sc, "i_d/smape": sc})
+        store2.run("encdec_diag_birnn_skip", 100, "i_d", seed, loss=loss, sweep="loss",
+                   artifacts=[("eval", art)])
+    fig = next(f for f in build_report(load_runs(store2.uri), tmp_path / "rep2").figures
+               if f.key == "fig_sc_smape_loss")
+    assert any(n.startswith("i_d: the panels are of different seeds (") and "seed 0" in n and "seed 2" in n
+               for n in fig.notes), fig.notes

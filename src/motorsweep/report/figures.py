@@ -69,8 +69,10 @@ def _artifact(run_id: str, path: str, tmp: Path, roots: dict[str, str]) -> dict[
         return {k: z[k] for k in z.files}
 
 
-def _first_seed(runs: list[RunRecord]) -> list[RunRecord]:
-    return sorted(runs, key=lambda r: (r.seed if r.seed is not None else 1 << 30, -r.start_time))
+def _first_seed(runs: list[RunRecord], shared: frozenset = frozenset()) -> list[RunRecord]:
+    """Runs by seed, lowest first; the seeds in `shared` before all others."""
+    return sorted(runs, key=lambda r: (r.seed not in shared, r.seed if r.seed is not None else 1 << 30,
+                                       -r.start_time))
 
 
 def sc_smape(
@@ -78,27 +80,41 @@ def sc_smape(
     subject: str = "",
 ) -> FigureResult:
     """SC-SMAPE 2-D histograms, one column per target, one row per group (e.g. MSE vs TV-weighted MSE),
-    from the lowest-seed run of each (group, target) that has `eval/sc_smape_test.npz`. When only some
-    groups have runs, the title names those ("SC-SMAPE: TV-weighted MSE loss only (DiagBiRNN-Skip)")."""
+    from one run of each (group, target) that has `eval/sc_smape_test.npz`: the lowest seed every group
+    of that target ran, so a column compares one seed's models (else each group's lowest seed, noted).
+    When only some groups have runs, the title names those ("SC-SMAPE: TV-weighted MSE loss only
+    (DiagBiRNN-Skip)")."""
     res = FigureResult(
         key,
         title,
         "Signal complexity of 100-sample windows of the true test signal against "
-        "the SMAPE of the same window (log count per bin); one run per panel (lowest seed).",
+        "the SMAPE of the same window (log count per bin); one run per panel, of the lowest seed the "
+        "panels of a target share.",
     )
+    seeds_of: dict[str, list[set]] = {}
+    for (_, target), runs in used.items():
+        if runs:
+            seeds_of.setdefault(target, []).append({r.seed for r in runs if r.seed is not None})
     pairs: dict[str, list[tuple[str, Any, Any]]] = {}
+    picked: dict[str, dict[str, Any]] = {}
     for (group, target), runs in used.items():
-        for run in _first_seed(runs):
+        shared = frozenset(set.intersection(*seeds_of[target])) if runs else frozenset()
+        for run in _first_seed(runs, shared):
             arrays = _artifact(run.run_id, SC_SMAPE, tmp, {run.run_id: run.artifact_uri})
             if arrays is not None and f"{target}/sc" in arrays:
                 pairs.setdefault(target, []).append(
                     (group, arrays[f"{target}/sc"], arrays[f"{target}/smape"])
                 )
+                picked.setdefault(target, {})[group] = run.seed
                 res.run_ids.append(run.run_id)
                 break
         else:
             if runs:
                 res.notes.append(f"{group}, {target}: no run with {SC_SMAPE}.")
+    for target, seeds in picked.items():
+        if len(set(seeds.values())) > 1:
+            res.notes.append(f"{target}: the panels are of different seeds ("
+                             + ", ".join(f"{g} seed {s}" for g, s in seeds.items()) + ").")
     if not pairs:  # none of its runs yet (the usual case after the demo), or runs without the pairs
         res.missing = f"{'no runs with SC-SMAPE pairs' if any(used.values()) else 'no runs yet'}; {hint}."
         return res
