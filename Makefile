@@ -21,7 +21,7 @@ SCALE_ARGS := scale=$(SCALE)
 SWEEPS := benchmarks encdec loss finetune
 
 .DEFAULT_GOAL := help
-.PHONY: help install demo test test-slow test-all test-cluster cluster-stop bench bench-all gpu-check gpu-bf16 data plot ui sweep sweeps tables reproduce study lint clean
+.PHONY: help install demo test test-slow test-all test-cluster cluster-stop bench bench-all gpu-check gpu-bf16 data plot ui sweep tables reproduce study lint clean
 
 help: ## list the targets
 	@grep -E '^[a-z0-9-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-13s %s\n", $$1, $$2}'

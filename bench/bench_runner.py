@@ -96,7 +96,7 @@ def family_throughput(uri: str, windows: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
-        "--windows", type=int, default=20000, help="training windows per epoch (cpu trainer: 20000)"
+        "--windows", type=int, default=20000, help="training windows per epoch (the cpu trainer has 4096)"
     )
     ap.add_argument("--reps", type=int, default=3)
     args = ap.parse_args()

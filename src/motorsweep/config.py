@@ -208,7 +208,7 @@ def conv_min_window(model_cfg: dict) -> int:
 
 
 def window_shortfall(model_cfg: dict, window: int, min_window=conv_min_window) -> str | None:
-    """The window rule: None when the model accepts `window`, else why not ("cnn_deep needs window >= 29").
+    """The window rule: None when the model accepts `window`, else why not ("cnn_deep needs window >= 64").
 
     min_window counts the model's smallest window: `conv_min_window` from the config alone (the start-up
     checks, before torch loads) or `motorsweep.models.min_window` (the model's defaults filled in: the job
