@@ -497,17 +497,16 @@ def run_settings(cfg: dict, precision: str, dataset_folder: str | None = None) -
     """The settings a table holds equal between the runs it compares, as a flat {dotted key: value}.
 
     "eval.margin", "eval.step", "eval.max_experiments": how the splits were scored, and "eval.sc_window",
-    "eval.sc_stride" where they differ from their defaults (the top-quartile-SC SMAPE and the SC figures
-    read them); "trainer.*" (less the keys that do not shape numbers): how the weights were trained;
-    "precision": e.g. "cpu/fp32",
-    "cuda/bf16". Every other shaping key that is not a table axis (model, window, target, seed,
-    init_from, loss, mode, dataset) is kept too under its dotted name (e.g. "debug.nan_at_step"), and
+    "eval.sc_stride" where they differ from their defaults (the top-quartile-SC SMAPE and the SC figures read
+    them); "trainer.*" (less the keys that do not shape numbers): how the weights were trained; "precision":
+    e.g. "cpu/fp32", "cuda/bf16". Every other shaping key that is not a table axis (model, window, target,
+    seed, init_from, loss, mode, dataset) is kept too under its dotted name (e.g. "debug.nan_at_step"), and
     so are the model and loss options that differ from their name's defaults ("loss.floor",
-    "model.diag_shared"; `group_variant`): a table keys its cells by the name, so a variant must not
-    pass for the default. "dataset.folder": the dataset's folder name, `<name>-<hash12>` (its hash
-    covers everything that shapes the bytes), when given: two `dataset=cpu` of other sizes or seeds
-    share a name, not a folder. An evaluation run (mode=evaluate) trains nothing: no trainer keys. The
-    report names the differing keys in its notes, so they stay readable rather than hashed.
+    "model.diag_shared"; `group_variant`): a table keys its cells by the name, so a variant must not pass for
+    the default. "dataset.folder": the dataset's folder name, `<name>-<hash12>` (its hash covers everything
+    that shapes the bytes), when given: two `dataset=cpu` of other sizes or seeds share a name, not a folder.
+    An evaluation run (mode=evaluate) trains nothing: no trainer keys. The report names the differing keys in
+    its notes, so they stay readable rather than hashed.
     """
     shaped = _shaped(cfg, _UNSHAPING + _TABLE_AXES)
     flat: dict[str, Any] = {}

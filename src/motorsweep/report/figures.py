@@ -95,11 +95,11 @@ def sc_smape(
     for (_, target), runs in used.items():
         if runs:
             seeds_of.setdefault(target, []).append({r.seed for r in runs if r.seed is not None})
+    shared = {target: frozenset(set.intersection(*seeds)) for target, seeds in seeds_of.items()}
     pairs: dict[str, list[tuple[str, Any, Any]]] = {}
     picked: dict[str, dict[str, Any]] = {}
     for (group, target), runs in used.items():
-        shared = frozenset(set.intersection(*seeds_of[target])) if runs else frozenset()
-        for run in _first_seed(runs, shared):
+        for run in _first_seed(runs, shared.get(target, frozenset())):
             arrays = _artifact(run.run_id, SC_SMAPE, tmp, {run.run_id: run.artifact_uri})
             if arrays is not None and f"{target}/sc" in arrays:
                 pairs.setdefault(target, []).append(
