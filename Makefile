@@ -34,12 +34,13 @@ $(VENV)/.installed: pyproject.toml
 	stage "2/4 pip itself"; $(PY) -m pip install --progress-bar on --upgrade pip; \
 	stage "3/4 $(TORCH_SPEC) (the largest download)$(if $(TORCH_INDEX), from $(TORCH_INDEX) or PyPI; where that index cannot be reached pip retries for ~10 s and goes on; TORCH_INDEX= skips it)"; $(PY) -m pip install --progress-bar on --no-deps $(TORCH_SPEC) $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX)); \
 	$(PY) -m pip install --progress-bar on $(TORCH_SPEC); \
-	$(PY) -c 'import torch, sys; sys.exit(torch.version.cuda is not None)' || echo "warning: this torch is \
-	the CUDA build (about 3 GB more in $(VENV)), as PyPI serves it on Linux: right on a CUDA machine; on a \
-	CPU-only one, rm -rf $(VENV) and make install again where $(TORCH_INDEX) answers, or with a folder of \
-	CPU wheels: PIP_FIND_LINKS=DIR make install"; \
+	cuda=$$($(PY) -c 'import torch; print(torch.version.cuda or "")'); \
 	stage "4/4 motorsweep and its extras [$(EXTRAS)]"; $(PY) -m pip install --progress-bar on -e ".[$(EXTRAS)]"; \
-	touch $@; stage "done"; test -n "$$VIRTUAL_ENV$(filter install,$(MAKECMDGOALS))" || echo "$(ACTIVATE_HINT)"
+	touch $@; stage "done"; \
+	test -z "$$cuda" || echo "warning: this torch is the CUDA $$cuda build (about 4 GB more in $(VENV)), as \
+	PyPI serves it on Linux: right on a CUDA machine; on a CPU-only one, rm -rf $(VENV) and make install \
+	again where $(TORCH_INDEX) answers, or with a folder of CPU wheels: PIP_FIND_LINKS=DIR make install"; \
+	test -n "$${VIRTUAL_ENV}$(filter install,$(MAKECMDGOALS))" || echo "$(ACTIVATE_HINT)"
 
 # said once: where the environment is made, and by `make install` itself
 ACTIVATE_HINT := To use motorsweep's commands in this shell:  . $(VENV)/bin/activate   (make targets run .venv's python without it)

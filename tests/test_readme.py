@@ -36,6 +36,30 @@ def test_the_install_section_activates_the_environment_and_make_says_so():
     assert ". /nonexistent/venv/bin/activate" in dry and "--quiet" not in dry and "== install [" in dry
 
 
+SHIM = """#!/bin/bash
+# stands in for python in the Makefile's install recipe: makes the venv folder, says which torch it has
+if [ "$1" = -m ] && [ "$2" = venv ]; then mkdir -p "$3/bin" && cp "$0" "$3/bin/python"; exit 0; fi
+if [ "$1" = -c ]; then echo "$SHIM_CUDA"; fi
+"""
+
+
+@pytest.mark.parametrize("cuda", ["", "13.0"])
+def test_make_install_ends_with_one_activate_line_after_any_cuda_warning(tmp_path, cuda):
+    """The install recipe's own shell logic, its pip and venv steps stubbed (a real install is CI's)."""
+    shim = tmp_path / "python3"
+    shim.write_text(SHIM)
+    shim.chmod(0o755)
+    (tmp_path / "pyproject.toml").touch()
+    shutil.copy(REPO / "Makefile", tmp_path / "Makefile")
+    env = {k: v for k, v in os.environ.items() if k != "VIRTUAL_ENV"} | {"SHIM_CUDA": cuda}
+    out = subprocess.run(["make", "install", f"PYTHON={shim}", "VENV=venv"], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, check=True).stdout.splitlines()
+    assert sum("venv/bin/activate" in ln for ln in out) == 1 and "venv/bin/activate" in out[-1]
+    warned = [n for n, ln in enumerate(out) if ln.startswith("warning: this torch is the CUDA")]
+    done = next(n for n, ln in enumerate(out) if ln.endswith("] done"))
+    assert warned == ([done + 1] if cuda else [])
+
+
 @pytest.mark.slow  # about 2 minutes on 2 busy cores (one DiagBiRNN-Skip smoke run, a report)
 def test_quick_start_runs_as_written_in_a_fresh_shell(home, tmp_path):
     commands = section_commands((REPO / "README.md").read_text(), "Quick start")
