@@ -452,7 +452,10 @@ def claims_table(rows: list[ClaimRow], notes: Iterable[str] = ()) -> Table:
         "split (mean over i_d, i_q, torque); 95 % interval from Student's t over seeds. A claim holds only "
         "when its interval excludes 0 on A's better side and no compared run hit its step cap; 'matches "
         "or beats' allows A to be worse by under 5 % of B. Paper: the paper's printed values (Table 2: "
-        "validation; Tables 3-4: means over the three quantities), for context only.",
+        "validation; Tables 3-4: means over the three quantities), for context only. Its MAE values "
+        "(26-81) give no unit and do not fit its own SMAPE: at 1-10 % SMAPE they would need signals of "
+        "800-2,500 in size, where the 4 kW motor's currents are near 10 A and its torque near 25 N·m "
+        "(ours are in A and N·m).",
         ["Claim", "Metric", "A", "B", "Seeds", "A mean", "B mean", "A − B", "95 % CI", "Verdict",
          "Paper A", "Paper B"],
     )  # fmt: skip
