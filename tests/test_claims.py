@@ -90,6 +90,8 @@ def _independent(client: MlflowClient, exp_id: str, where: str, metric: str) -> 
 
 @pytest.mark.slow  # 75 s on 2 cores (AMD EPYC): every arm at smoke scale, two seeds, the report
 def test_claims_sweep_at_smoke_scale_end_to_end(home, store, tmp_path):
+    from scipy.stats import ttest_rel
+
     run_cli(["sweep=claims", "scale=smoke", f"arm={ARMS}", "seed=0,1", f"mlflow.tracking_uri={store}",
              *TINY], home, timeout=900)  # fmt: skip
     out = tmp_path / "reports"
@@ -134,6 +136,9 @@ def test_claims_sweep_at_smoke_scale_end_to_end(home, store, tmp_path):
             assert float(row["ci_low"]) == pytest.approx(mean - half, rel=1e-9, abs=1e-12)
             assert float(row["ci_high"]) == pytest.approx(mean + half, rel=1e-9, abs=1e-12)
             assert set(row["run_ids"].split()) == {a[s][1] for s in seeds} | {b[s][1] for s in seeds}
+            paired_t = ttest_rel([a[s][0] for s in seeds], [b[s][0] for s in seeds]).pvalue
+            assert float(row["p_value"]) == pytest.approx(paired_t, rel=1e-6)
+            assert float(row["p_holm"]) >= float(row["p_value"])
             # smoke runs stop at their epoch cap, not at a plateau: nothing can be concluded
             assert row["verdict"] == "inconclusive" and "step cap" in row["why"]
             checked += 1
@@ -241,3 +246,44 @@ def test_a_value_that_is_not_finite_gives_no_interval_and_a_dash():
     verdict, why = C.verdict(C.Paired.of([0.9, math.nan, 0.8], [0.5, 0.6, 0.7]), "r2")
     assert verdict == "inconclusive" and "not finite" in why
     assert Stat.of([0.9, math.nan]) is None and cell_text(Stat.of([0.9, math.nan])) == DASH
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_p_value_is_the_paired_t_tests_and_agrees_with_the_interval(seed):
+    from scipy.stats import ttest_rel
+
+    rng = np.random.default_rng(seed)
+    a, b = rng.normal(3.0, 0.5, 5), rng.normal(3.0, 0.5, 5) + rng.normal(0, 0.3, 5)
+    p = C.Paired.of(list(a), list(b))
+    pv = C.p_value(p, "smape")
+    assert pv == pytest.approx(ttest_rel(a, b).pvalue, rel=1e-9)
+    assert (pv < 0.05) == (C.verdict(p, "smape")[0] != "inconclusive")
+
+
+def test_the_noninferiority_p_value_is_below_005_exactly_where_it_holds():
+    # B's SMAPE 10 %: the margin is 0.5 points; the same intervals as the verdict test above
+    for interval, verdict in [((0.2, 0.1, 0.4), "holds"), ((0.8, 0.6, 1.0), "contradicted"),
+                              ((0.4, 0.1, 0.7), "inconclusive"), ((0.49, 0.48, 0.499), "holds")]:  # fmt: skip
+        p = C.Paired(3, *interval)
+        assert C.verdict(p, "smape", True, 10.0)[0] == verdict
+        assert (C.p_value(p, "smape", True, 10.0) < 0.05) == (verdict == "holds"), interval
+    assert math.isnan(C.p_value(C.Paired(1, 0.2, math.nan, math.nan), "smape"))
+
+
+def test_holm_adjusts_step_down_and_skips_what_has_no_p():
+    assert C.holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])  # 3·0.01, 2·0.03, max(·, 0.04)
+    out = C.holm([0.02, math.nan, 0.5, 0.001])
+    assert out[0] == pytest.approx(0.04) and math.isnan(out[1]) and out[2] == 0.5 and out[3] == 0.003
+    assert C.holm([0.6, 0.7]) == [1.0, 1.0]
+
+
+def test_holm_runs_over_the_rows_of_one_claim_and_metric():
+    def row(claim, metric, p):
+        return C.ClaimRow(claim, "", metric, "a", "b", 5, 1.0, 1.0, 0.0, -1.0, 1.0, "holds", "", 0, None,
+                          None, [], p_value=p)  # fmt: skip
+
+    rows = C._adjust_within_claims([
+        row("C1", "smape", 0.01), row("C1", "smape", 0.02), row("C1", "mae", 0.01),
+        row("C2a", "smape", 0.01), row("C2c", "smape", 0.03), row("C3", "smape", 0.04),
+    ])  # fmt: skip
+    assert [r.p_holm for r in rows] == pytest.approx([0.02, 0.02, 0.01, 0.02, 0.03, 0.04])

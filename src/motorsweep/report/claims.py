@@ -13,6 +13,12 @@ Verdicts, for "A beats B" (lower is better for MAE and SMAPE, higher for R²):
 "Matches or beats" (non-inferiority, the diagonal vs the full recurrence) holds when the worse-side end of
 the interval is within 5 % of side B's mean, and is contradicted when the whole interval is worse by more.
 
+Each row also has the paired t-test's p-value, two-sided, so that p < 0.05 exactly where the interval
+excludes 0 (for "matches or beats": twice the one-sided p against the margin, below 0.05 exactly where it
+holds), and that p adjusted by Holm's method over the rows of the same claim and metric (C1: 13 models;
+C2: its three parts), as a claim of several comparisons needs: a row whose interval excludes 0 while its
+Holm p is 0.05 or more does not survive the correction. The verdicts follow the interval alone.
+
 A side's value for one seed is the mean over i_d, i_q and torque of `test/<target>/<metric>`: from one
 multi-output run (target=all), else from the three single-output runs of that seed. Models that ran at
 several windows are compared at the window with the lowest validation SMAPE (mean over seeds), the
@@ -54,7 +60,7 @@ NONINFERIORITY_MARGIN = 0.05  # of side B's mean
 CAPPED = ("cap", "epochs")  # motorsweep.stopped values of a run that ran out of budget, not patience
 CSV_COLUMNS = [
     "claim", "metric", "a", "b", "n_seeds", "mean_a", "mean_b", "diff", "ci_low", "ci_high",
-    "verdict", "why", "n_capped", "paper_a", "paper_b", "run_ids",
+    "verdict", "why", "n_capped", "paper_a", "paper_b", "run_ids", "p_value", "p_holm",
 ]  # fmt: skip
 
 # The paper's printed numbers (its Tables 2-4), means over i_d, i_q and torque where it gives targets.
@@ -151,6 +157,8 @@ class ClaimRow:
     paper_a: float | None
     paper_b: float | None
     run_ids: list[str]
+    p_value: float = math.nan  # the paired t-test's (p_value())
+    p_holm: float = math.nan  # p_value Holm-adjusted over the rows of the same claim and metric (holm())
 
 
 # ---- sides ----------------------------------------------------------------------------------------------
@@ -281,6 +289,47 @@ def verdict(
     return result
 
 
+def p_value(p: Paired, metric: str, noninferior: bool = False, mean_b: float = math.nan) -> float:
+    """The paired t-test's p-value, read off the 95 % interval (so it agrees with `verdict`): two-sided for
+    a difference of 0; for "matches or beats", twice the one-sided p of "worse by the 5 % margin or more".
+    NaN where the interval is."""
+    if p.n < 2 or not (math.isfinite(p.ci_low) and math.isfinite(p.ci_high)):
+        return math.nan
+    from scipy.stats import t
+
+    se = (p.ci_high - p.ci_low) / (2 * t_quantile(0.975, p.n - 1))
+    if noninferior:  # H0: A worse than B by the margin or more; its statistic, as "A's gain + margin"
+        sign = -1.0 if LOWER_IS_BETTER[metric] else 1.0
+        excess = sign * p.diff + NONINFERIORITY_MARGIN * abs(mean_b)
+        if se == 0:
+            return 0.0 if excess > 0 else 1.0
+        return min(1.0, 2 * float(t.sf(excess / se, p.n - 1)))
+    if se == 0:
+        return 0.0 if p.diff != 0 else 1.0
+    return float(2 * t.sf(abs(p.diff) / se, p.n - 1))
+
+
+def holm(ps: list[float]) -> list[float]:
+    """Holm's step-down adjustment of `ps` (NaNs stay NaN and do not count among the comparisons)."""
+    order = sorted((i for i, x in enumerate(ps) if math.isfinite(x)), key=lambda i: ps[i])
+    out, running = [math.nan] * len(ps), 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (len(order) - rank) * ps[i]))
+        out[i] = running
+    return out
+
+
+def _adjust_within_claims(rows: list[ClaimRow]) -> list[ClaimRow]:
+    """Set each row's p_holm over the rows of its claim (C2a-c as one) and metric."""
+    families: dict[tuple[str, str], list[ClaimRow]] = {}
+    for r in rows:
+        families.setdefault((r.claim.rstrip("abc"), r.metric), []).append(r)
+    for family in families.values():
+        for r, adjusted in zip(family, holm([r.p_value for r in family]), strict=True):
+            r.p_holm = adjusted
+    return rows
+
+
 def compare(
     claim: str,
     text: str,
@@ -303,6 +352,7 @@ def compare(
     return ClaimRow(
         claim, text, metric, name_a, name_b, p.n, float(np.mean(va)) if va else math.nan, mean_b,
         p.diff, p.ci_low, p.ci_high, v, why, n_capped, paper[0], paper[1], runs,
+        p_value(p, metric, noninferior, mean_b),
     )  # fmt: skip
 
 
@@ -418,7 +468,7 @@ def claims(
                 (min(paper2(k, m) for k in encdecs), min(paper2(k, m) for k in benchmarks)),
             )
         )
-    return rows
+    return _adjust_within_claims(rows)
 
 
 def finetune_rows(records: list[RunRecord]) -> list[ClaimRow]:
@@ -455,22 +505,29 @@ def claims_table(rows: list[ClaimRow], notes: Iterable[str] = ()) -> Table:
         "validation; Tables 3-4: means over the three quantities), for context only. Its MAE values "
         "(26-81) give no unit and do not fit its own SMAPE: at 1-10 % SMAPE they would need signals of "
         "800-2,500 in size, where the 4 kW motor's currents are near 10 A and its torque near 25 N·m "
-        "(ours are in A and N·m).",
-        ["Claim", "Metric", "A", "B", "Seeds", "A mean", "B mean", "A − B", "95 % CI", "Verdict",
-         "Paper A", "Paper B"],
+        "(ours are in A and N·m). p: the paired t-test's (below 0.05 where the interval excludes 0; for "
+        "'matches or beats', where it holds), and in brackets adjusted by Holm's method over the rows of "
+        "the same claim and metric (C1: 13 models; C2: its three parts).",
+        ["Claim", "Metric", "A", "B", "Seeds", "A mean", "B mean", "A − B", "95 % CI", "p (Holm)",
+         "Verdict", "Paper A", "Paper B"],
     )  # fmt: skip
     for n in notes:
         t.note(n)
     for r in rows:
         ci = f"[{sig(r.ci_low, 3)}, {sig(r.ci_high, 3)}]" if math.isfinite(r.ci_low) else "—"
+        pv = f"{_p_text(r.p_value)} ({_p_text(r.p_holm)})" if math.isfinite(r.p_value) else "—"
         row = t.add_row(
             [r.claim, METRIC_LABEL[r.metric], r.a, r.b, r.n_seeds, _num(r.mean_a), _num(r.mean_b),
-             _num(r.diff), ci, r.verdict, r.paper_a, r.paper_b],
+             _num(r.diff), ci, pv, r.verdict, r.paper_a, r.paper_b],
             r.run_ids,
         )  # fmt: skip
         if r.verdict == "inconclusive" or r.n_capped:
             t.note(r.why, row)
     return t
+
+
+def _p_text(p: float) -> str:
+    return "<0.001" if p < 0.001 else sig(p, 2)
 
 
 def _num(x: float) -> float | None:
@@ -492,7 +549,7 @@ def write_claims(rows: list[ClaimRow], out_dir: Path, notes: Iterable[str] = ())
                 [r.claim, r.metric, r.a, r.b, r.n_seeds, repr(r.mean_a), repr(r.mean_b), repr(r.diff),
                  repr(r.ci_low), repr(r.ci_high), r.verdict, r.why, r.n_capped,
                  "" if r.paper_a is None else repr(r.paper_a), "" if r.paper_b is None else repr(r.paper_b),
-                 " ".join(r.run_ids)]
+                 " ".join(r.run_ids), repr(r.p_value), repr(r.p_holm)]
             )  # fmt: skip
     return table, [md, tex, path]
 
