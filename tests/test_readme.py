@@ -51,9 +51,12 @@ def test_make_install_ends_with_one_activate_line_after_any_cuda_warning(tmp_pat
     shim.chmod(0o755)
     (tmp_path / "pyproject.toml").touch()
     shutil.copy(REPO / "Makefile", tmp_path / "Makefile")
-    env = {k: v for k, v in os.environ.items() if k != "VIRTUAL_ENV"} | {"SHIM_CUDA": cuda}
-    out = subprocess.run(["make", "install", f"PYTHON={shim}", "VENV=venv"], cwd=tmp_path, env=env,
-                         capture_output=True, text=True, check=True).stdout.splitlines()
+    # not activated, and not a sub-make of `make test` (whose MAKEFLAGS would print "Entering directory")
+    drop = {"VIRTUAL_ENV", "MAKEFLAGS", "MFLAGS", "MAKELEVEL"}
+    env = {k: v for k, v in os.environ.items() if k not in drop} | {"SHIM_CUDA": cuda}
+    make = ["make", "--no-print-directory", "install", f"PYTHON={shim}", "VENV=venv"]
+    out = subprocess.run(make, cwd=tmp_path, env=env, capture_output=True, text=True,
+                         check=True).stdout.splitlines()
     assert sum("venv/bin/activate" in ln for ln in out) == 1 and "venv/bin/activate" in out[-1]
     warned = [n for n, ln in enumerate(out) if ln.startswith("warning: this torch is the CUDA")]
     done = next(n for n, ln in enumerate(out) if ln.endswith("] done"))
